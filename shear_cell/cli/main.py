@@ -1,0 +1,48 @@
+"""``shear-cell``: the command-line tool, a thin layer over the core.
+
+Each verb lives in its own module ``shear_cell.cli.<verb>`` exposing
+``register(subparsers)`` (adds its parser, with ``--help``, and sets
+``func``) so adding a verb touches one file and this list.
+"""
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+from collections.abc import Sequence
+
+from shear_cell.errors import ShearCellError
+
+VERBS = ("scenes", "simulate", "analyze", "bringup", "sweep", "demo")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    """Return the ``shear-cell`` argument parser with every available verb."""
+    parser = argparse.ArgumentParser(
+        prog="shear-cell",
+        description="Granular shear-cell simulation, ROS 2 node graph and rosbag2 analysis.",
+    )
+    sub = parser.add_subparsers(dest="verb", metavar="VERB", required=True)
+    for verb in VERBS:
+        try:
+            module = importlib.import_module(f"shear_cell.cli.{verb}")
+        except ModuleNotFoundError as err:
+            if err.name == f"shear_cell.cli.{verb}":
+                continue  # verb not built yet
+            raise
+        module.register(sub)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """Entry point; returns the process exit code (2 on bad input)."""
+    args = build_parser().parse_args(argv)
+    try:
+        return int(args.func(args) or 0)
+    except ShearCellError as err:
+        print(f"shear-cell {args.verb}: error: {err}", file=sys.stderr)
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,1 @@
+"""rclpy nodes: thin adapters of parameters and messages onto the core."""
