@@ -8,18 +8,27 @@
 #   latched:        RELIABLE, TRANSIENT_LOCAL, KEEP_LAST depth 1
 #   clock:          RELIABLE, VOLATILE, KEEP_LAST depth 100
 #   diagnostics:    RELIABLE, VOLATILE, KEEP_LAST depth 100
+#   time_source:    BEST_EFFORT, VOLATILE, KEEP_LAST depth 1 (what rclpy's
+#                   TimeSource uses for /clock when use_sim_time is true)
+# A topic's subscribers use `qos`, or one of `subscriber_qos` when listed.
+# Topics every rclpy node creates by itself (`infrastructure_topics`) are
+# not part of the contract.
 # Units are SI (REP 103): rad, rad/s, rad/s^2, N m, s.
 qos_profiles:
   reliable_deep: {reliability: reliable, durability: volatile, history: keep_last, depth: 1000}
   latched: {reliability: reliable, durability: transient_local, history: keep_last, depth: 1}
   clock: {reliability: reliable, durability: volatile, history: keep_last, depth: 100}
   diagnostics: {reliability: reliable, durability: volatile, history: keep_last, depth: 100}
+  time_source: {reliability: best_effort, durability: volatile, history: keep_last, depth: 1}
+
+infrastructure_topics: [/rosout, /parameter_events]
 
 topics:
   /clock:
     type: rosgraph_msgs/msg/Clock
     qos: clock
-    rate: "ground_truth.rate (default 1000 Hz of simulated time)"
+    subscriber_qos: [clock, time_source]
+    rate: "plate_sim clock_rate (default 200 Hz of simulated time); simulate: output.rate"
     producers: [plate_sim, simulate]
     consumers: [motor, encoder, torque_estimator, statistics, recorder]
     frame: null
@@ -31,7 +40,7 @@ topics:
     qos: latched
     rate: "once (latched)"
     producers: [plate_sim, simulate]
-    consumers: [recorder, torque_estimator, statistics]
+    consumers: [recorder, encoder, torque_estimator, statistics]
     frame: null
     fields:
       data: "YAML of the fully resolved scene (every parameter, SI units) plus the seed; documents how a bag was made"
@@ -44,13 +53,13 @@ topics:
     consumers: [plate_sim, recorder]
     frame: motor
     fields:
-      header.stamp: "simulated time from which the command applies (zero-order hold) (s)"
+      header.stamp: "simulated time from which the command applies (zero-order hold) (s); the motor stamps it command_latency ahead of its clock so plate_sim (whose lead is bounded, see /shear_cell/progress) applies it exactly there"
       twist.angular.z: "commanded motor angular velocity omega_D (rad/s), positive = drive direction"
 
   /ground_truth/joint_states:
     type: sensor_msgs/msg/JointState
     qos: reliable_deep
-    rate: "ground_truth.rate (default 1000 Hz of simulated time)"
+    rate: "scene output.rate (default 1000 Hz of simulated time)"
     producers: [plate_sim, simulate]
     consumers: [encoder, recorder]
     frame: null
@@ -64,7 +73,7 @@ topics:
   /ground_truth/friction:
     type: sensor_msgs/msg/JointState
     qos: reliable_deep
-    rate: "ground_truth.rate (default 1000 Hz of simulated time)"
+    rate: "scene output.rate (default 1000 Hz of simulated time)"
     producers: [plate_sim, simulate]
     consumers: [recorder]
     frame: null
@@ -153,6 +162,17 @@ topics:
     fields:
       layout.dim: "[{label: edges, size: n+1}, {label: density, size: n}]"
       data: "log-spaced bin edges of slip duration (s), then probability density (1/s) integrating to 1 over the rolling window of events"
+
+  /shear_cell/progress:
+    type: std_msgs/msg/Header
+    qos: latched
+    rate: "at most 1 / progress_period (default 50 Hz) of wall time per node, when it changes"
+    producers: [motor, encoder, torque_estimator, statistics, recorder]
+    consumers: [plate_sim, recorder]
+    frame: null
+    fields:
+      frame_id: "name of the reporting node"
+      stamp: "simulated time (s) up to which the node has processed all its input (motor: its clock); -1 s = ready (every endpoint matched), nothing processed yet. plate_sim never runs more than max_lead ahead of the slowest node (flow control: no queue overflows at any real_time_factor)"
 
   /diagnostics:
     type: diagnostic_msgs/msg/DiagnosticArray

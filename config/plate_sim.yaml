@@ -1,0 +1,12 @@
+# Parameters of the `plate_sim` node (the simulated apparatus; owns /clock).
+/**:
+  ros__parameters:
+    scene: paper               # shipped scene name or path of a scene YAML
+    scene_overrides: [""]      # "section.key=value" strings, e.g. "output.rate=500.0"
+    seed: 0
+    real_time_factor: 1.0      # simulated s per wall s; 0 = as fast as the graph keeps up
+    duration: 0.0              # s of simulated time; 0 = run until stopped
+    tick_period: 0.01          # s of wall time per simulation step and /clock message
+    max_lead: 0.5              # s: lead over the slowest paced node (flow control)
+    pace_on: [motor, encoder, torque_estimator, statistics, recorder]
+    settle: 1.0                # s of wall time the graph must be idle before exiting at duration

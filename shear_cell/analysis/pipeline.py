@@ -1,0 +1,504 @@
+"""The offline analysis: encoder angles (arrays or a rosbag2 bag) -> every statistic.
+
+Streaming in two layers. Per-sample work (torque estimator, slip detector,
+velocity histogram, velocity-binned torque sums, stationary points,
+resampling) runs chunk by chunk with bounded state, so memory does not
+grow with the bag's duration. What is kept is the series on the plate-angle
+grid (torque and velocity, 16 bytes per grid step: 16 MB per 1000 rad at
+1 mrad) and the event list; the angle statistics (PDF, autocorrelation,
+sum variable, spectrum) are computed from it at the end.
+
+The torque comes from :class:`shear_cell.estimator.StreamingTorqueEstimator`,
+the code the ``torque_estimator`` node runs.
+"""
+from __future__ import annotations
+
+import json
+import math
+from collections.abc import Callable, Iterable, Iterator
+from dataclasses import asdict, dataclass, field, is_dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from shear_cell.analysis.autocorrelation import AutocorrelationFit, autocorrelation, fit_exponential_decay
+from shear_cell.analysis.friction_fit import BinnedMeans, FrictionFit, fit_friction
+from shear_cell.analysis.options import AnalysisOptions
+from shear_cell.analysis.powerlaw import PowerLawFit, fit_power_law
+from shear_cell.analysis.spectrum import SpectrumFit, angle_spectrum, fit_ou_spectrum
+from shear_cell.analysis.sum_variable import SumVariable, sum_variable
+from shear_cell.analysis.torque_pdf import TorquePDF, histogram_density, torque_pdf
+from shear_cell.analysis.velocity import StreamingVelocityHistogram, VelocityPDF
+from shear_cell.analysis.weibull import WeibullFit, fit_weibull
+from shear_cell.errors import AnalysisError, ParameterError
+from shear_cell.estimator import StreamingAngleResampler, StreamingTorqueEstimator, TorqueEstimate
+from shear_cell.estimator.savgol import savgol_noise_gain
+from shear_cell.statistics import SlipEvents, StreamingSlipDetector
+
+__all__ = ["AnalysisResults", "EventStatistics", "analyze_arrays", "analyze_bag", "analyze_chunks",
+           "write_results_json", "auto_velocity_threshold"]
+
+ENCODER_TOPIC = "/encoder/joint_states"
+
+
+def auto_velocity_threshold(resolution: float, rate: float, window: int, polyorder: int) -> float:
+    """Slip threshold that encoder quantization alone cannot cross (rad/s), at least 1e-9.
+
+    The larger of (a) 6 standard deviations of white quantization noise
+    through the SG first-derivative filter, ``6 q/sqrt(12) gain rate``, and
+    (b) twice the peak response of the velocity estimate to a single
+    quantum step of the plate angle, ``2 q max_k |sum_{j<=k} c1_j| rate``:
+    a slowly creeping plate moves one quantum at a time, and each step
+    alone must not start an event. (b) dominates for the usual windows.
+    """
+    from shear_cell.estimator.savgol import _coeffs
+
+    c1 = _coeffs(window, polyorder)[1]
+    white = 6.0 * resolution / math.sqrt(12) * savgol_noise_gain(window, polyorder, 1) * rate
+    step = 2.0 * resolution * float(np.max(np.abs(np.cumsum(c1)))) * rate
+    return max(white, step, 1e-9)
+
+
+@dataclass(frozen=True)
+class EventStatistics:
+    """Distributions of one event quantity (durations in s or sizes in rad)."""
+
+    edges: np.ndarray
+    density: np.ndarray
+    power_law: PowerLawFit | None
+    weibull: WeibullFit | None
+
+
+@dataclass(frozen=True)
+class AnalysisResults:
+    """Everything the analysis computes (see ``to_flat`` for the results.json keys)."""
+
+    options: AnalysisOptions
+    kappa: float
+    inertia: float
+    rate: float
+    velocity_threshold: float
+    n_samples: int
+    duration: float
+    grid_phi: np.ndarray
+    grid_tau: np.ndarray
+    grid_v: np.ndarray
+    grid_tau_s: np.ndarray | None
+    torque: TorquePDF | None
+    at_detachment: TorquePDF | None
+    at_stationary: TorquePDF | None
+    stationary_tau: np.ndarray
+    autocorrelation: AutocorrelationFit | None
+    sum_variable: SumVariable | None
+    friction: FrictionFit | None
+    spectrum: SpectrumFit | None
+    events: SlipEvents
+    durations: EventStatistics | None
+    sizes: EventStatistics | None
+    velocity: VelocityPDF | None
+    velocity_mean: float
+    scene: dict[str, Any] = field(default_factory=dict)
+    notes: tuple[str, ...] = ()
+
+    def to_flat(self) -> dict[str, Any]:
+        """Dotted keys (SI units) as written to results.json; NaN where not computable."""
+        nan = float("nan")
+        out: dict[str, Any] = {}
+        tq = self.torque
+        out["torque.mean"] = tq.mean if tq else nan
+        out["torque.std"] = tq.std if tq else nan
+        out["torque.skewness"] = tq.skewness if tq else nan
+        out["torque.n"] = tq.n if tq else 0
+        for key, pdf in (("torque", tq), ("torque.at_detachment", self.at_detachment),
+                         ("torque.at_stationary", self.at_stationary)):
+            g = pdf.gamma if pdf else None
+            out[f"{key}.gamma_shape"] = g.shape if g else nan
+            out[f"{key}.gamma_shape_ci"] = list(g.shape_ci) if g else [nan, nan]
+            if key != "torque":
+                out[f"{key}.mean"] = pdf.mean if pdf else nan
+                out[f"{key}.std"] = pdf.std if pdf else nan
+                out[f"{key}.n"] = pdf.n if pdf else 0
+        ac = self.autocorrelation
+        out["autocorrelation.phi_c"] = ac.phi_c if ac else nan
+        out["autocorrelation.phi_c_err"] = ac.phi_c_err if ac else nan
+        out["autocorrelation.amplitude"] = ac.amplitude if ac else nan
+        sv = self.sum_variable
+        out["sum_variable.M"] = sv.M.tolist() if sv else []
+        out["sum_variable.ks_to_M1"] = sv.ks_to_M1.tolist() if sv else []
+        out["sum_variable.kotz_r"] = sv.kotz_r.tolist() if sv else []
+        out["sum_variable.measured_r"] = sv.measured_r.tolist() if sv else []
+        out["sum_variable.rho"] = sv.rho if sv else nan
+        out["sum_variable.r1"] = sv.r1 if sv else nan
+        fr = self.friction
+        for k in ("tau0", "gamma", "omega0"):
+            out[f"friction.{k}"] = getattr(fr, k) if fr else nan
+            out[f"friction.{k}_err"] = getattr(fr, f"{k}_err") if fr else nan
+        sp = self.spectrum
+        for k in ("D", "a"):
+            out[f"stochastic_torque.{k}"] = getattr(sp, k) if sp else nan
+            out[f"stochastic_torque.{k}_err"] = getattr(sp, f"{k}_err") if sp else nan
+        out["stochastic_torque.std"] = float(np.std(self.grid_tau_s)) if self.grid_tau_s is not None else nan
+        out["events.count"] = len(self.events)
+        out["events.velocity_threshold"] = self.velocity_threshold
+        out["events.release_threshold"] = self.velocity_threshold * self.options.release_fraction
+        out["events.sample_period"] = 1.0 / self.rate
+        for name, st in (("duration", self.durations), ("size", self.sizes)):
+            pl = st.power_law if st else None
+            wb = st.weibull if st else None
+            out[f"events.{name}.exponent"] = pl.alpha if pl else nan
+            out[f"events.{name}.exponent_err"] = pl.alpha_err if pl else nan
+            out[f"events.{name}.xmin"] = pl.xmin if pl else nan
+            for c in (pl.comparisons if pl else ()):
+                out[f"events.{name}.lr_vs_{c.alternative}"] = c.normalized
+                out[f"events.{name}.lr_vs_{c.alternative}_p"] = c.p
+            out[f"events.{name}.peak_mode"] = wb.mode if wb else nan
+            out[f"events.{name}.peak_mean"] = wb.mean if wb else nan
+            out[f"events.{name}.weibull_shape"] = wb.shape if wb else nan
+            arr = self.events.duration if name == "duration" else self.events.size
+            out[f"events.{name}.mean"] = float(arr.mean()) if arr.size else nan
+            out[f"events.{name}.median"] = float(np.median(arr)) if arr.size else nan
+        out["velocity.mean"] = self.velocity_mean
+        out["velocity.moving_fraction"] = self.velocity.moving_fraction if self.velocity else nan
+        out["analysis.kappa"] = self.kappa
+        out["analysis.inertia"] = self.inertia
+        out["analysis.rate"] = self.rate
+        out["analysis.samples"] = self.n_samples
+        out["analysis.duration"] = self.duration
+        out["analysis.grid_points"] = int(self.grid_phi.size)
+        for k, v in asdict(self.options).items():
+            out[f"options.{k}"] = list(v) if isinstance(v, tuple) else v
+        out.update(self.scene)
+        out["notes"] = list(self.notes)
+        return out
+
+
+class _Accumulator:
+    """Per-sample streaming stage: bounded state, fed with encoder chunks."""
+
+    def __init__(self, kappa: float, inertia: float, rate: float, thr: float, opts: AnalysisOptions) -> None:
+        self.est = StreamingTorqueEstimator(kappa, inertia, opts.window, opts.polyorder, rate)
+        self.det = StreamingSlipDetector(thr, thr * opts.release_fraction)
+        self._runs = 0
+        self.grid = StreamingAngleResampler(opts.grid_step, 2)
+        self.vel = StreamingVelocityHistogram(threshold=thr)
+        self.fric = BinnedMeans(np.geomspace(max(thr, 1e-9), opts.friction_v_max, opts.friction_bins + 1))
+        self.thr = thr
+        self.events: list[SlipEvents] = []
+        self.g_phi: list[np.ndarray] = []
+        self.g_tau: list[np.ndarray] = []
+        self.g_v: list[np.ndarray] = []
+        self.stat: list[np.ndarray] = []
+        self._carry: tuple[float, float, bool, float] | None = None   # t, acc, moving, tau
+        self.n = 0
+        self.t_first = math.nan
+        self.t_last = math.nan
+        self.phi_first = math.nan
+        self.phi_last = math.nan
+
+    def push(self, t: np.ndarray, theta_d: np.ndarray, phi: np.ndarray) -> None:
+        if t.size == 0:
+            return
+        if self.n == 0:
+            self.t_first, self.phi_first = float(t[0]), float(phi[0])
+        self.n += t.size
+        self.t_last, self.phi_last = float(t[-1]), float(phi[-1])
+        self._consume(self.est.push(t, theta_d, phi))
+
+    def finish(self) -> None:
+        self._consume(self.est.flush())
+
+    def _consume(self, e: TorqueEstimate) -> None:
+        if len(e) == 0:
+            return
+        self.events.append(self.det.push(e.t, e.phi, e.v, e.tau))
+        self.vel.push(e.v)
+        moving = self.det.moving
+        prev = np.concatenate([[self._carry[2] if self._carry else False], moving[:-1]])
+        run = self._runs + np.cumsum(moving & ~prev)
+        self._runs = int(run[-1])
+        self.fric.push(e.v[moving], e.tau[moving], run[moving])
+        g = self.grid.push(e.phi, e.t, e.tau, e.v)
+        self.g_phi.append(g.phi)
+        self.g_tau.append(g.values[0])
+        self.g_v.append(g.values[1])
+        # stationary points of velocity (phi'' = 0) while slipping; the carry links chunks
+        t, acc, tau = e.t, e.acc, e.tau
+        if self._carry is not None:
+            c = self._carry
+            t = np.concatenate([[c[0]], t]); acc = np.concatenate([[c[1]], acc])
+            moving = np.concatenate([[c[2]], moving]); tau = np.concatenate([[c[3]], tau])
+        i = np.flatnonzero((acc[:-1] * acc[1:] < 0) & moving[:-1] & moving[1:])
+        f = acc[i] / (acc[i] - acc[i + 1])
+        self.stat.append(tau[i] + f * (tau[i + 1] - tau[i]))
+        self._carry = (float(t[-1]), float(acc[-1]), bool(moving[-1]), float(tau[-1]))
+
+
+def _event_stats(x: np.ndarray, opts: AnalysisOptions, label: str, notes: list[str]) -> EventStatistics | None:
+    if x.size < 2:
+        notes.append(f"{label}: {x.size} events, no distribution")
+        return None
+    try:
+        edges, dens = histogram_density(x, bins=opts.event_bins, log=True)
+    except AnalysisError as err:
+        notes.append(f"{label}: {err}")
+        return None
+    pl = wb = None
+    try:
+        pl = fit_power_law(x, min_tail=min(opts.powerlaw_min_tail, x.size))
+    except AnalysisError as err:
+        notes.append(f"{label} power law: {err}")
+    try:
+        wb = fit_weibull(x, lower=opts.weibull_lower)
+    except AnalysisError as err:
+        notes.append(f"{label} Weibull: {err}")
+    return EventStatistics(edges, dens, pl, wb)
+
+
+def _flatten_scene(scene: Any, seed: int | None) -> dict[str, Any]:
+    if scene is None:
+        return {}
+    out: dict[str, Any] = {}
+
+    def walk(prefix: str, obj: Any) -> None:
+        if is_dataclass(obj):
+            for k, v in asdict(obj).items():
+                walk(f"{prefix}.{k}", v)
+        elif isinstance(obj, dict):
+            for k, v in obj.items():
+                walk(f"{prefix}.{k}", v)
+        else:
+            out[prefix] = list(obj) if isinstance(obj, tuple) else obj
+
+    walk("scene", scene)
+    out["scene.seed"] = seed
+    return out
+
+
+def analyze_chunks(chunks: Iterable[tuple[np.ndarray, np.ndarray, np.ndarray]], *, kappa: float,
+                   inertia: float, rate: float, options: AnalysisOptions | None = None,
+                   resolution: float | None = None, scene: dict[str, Any] | None = None,
+                   progress: Callable[[int], None] | None = None) -> AnalysisResults:
+    """Analyse encoder samples given as chunks ``(t, theta_d, phi)`` (s, rad, rad).
+
+    Parameters
+    ----------
+    chunks : iterable of (t, theta_d, phi)
+        Encoder samples in time order.
+    kappa : float
+        Spring stiffness (N m/rad).
+    inertia : float
+        Moment of inertia (kg m^2).
+    rate : float
+        Encoder sample rate (Hz).
+    options : AnalysisOptions, optional
+    resolution : float, optional
+        Encoder resolution (rad), for the automatic velocity threshold.
+    scene : dict, optional
+        Flat ``scene.*`` entries copied into the results.
+    progress : callable, optional
+        Called with the number of samples processed so far.
+    """
+    opts = options or AnalysisOptions()
+    if opts.velocity_threshold is not None:
+        thr = float(opts.velocity_threshold)
+    else:
+        res = opts.resolution if opts.resolution is not None else resolution
+        if res is None:
+            raise ParameterError("analysis.velocity_threshold", None,
+                                 "a threshold (rad/s), or an encoder resolution to derive it from "
+                                 "(options.resolution or the bag's scene)")
+        thr = auto_velocity_threshold(res, rate, opts.window, opts.polyorder)
+    acc = _Accumulator(kappa, inertia, rate, thr, opts)
+    for t, theta_d, phi in chunks:
+        acc.push(np.asarray(t, dtype=float), np.asarray(theta_d, dtype=float), np.asarray(phi, dtype=float))
+        if progress is not None:
+            progress(acc.n)
+    if acc.n < opts.window:
+        raise AnalysisError(f"{acc.n} encoder samples, fewer than the estimator window ({opts.window})")
+    acc.finish()
+    return _finalize(acc, kappa, inertia, rate, thr, opts, scene or {})
+
+
+def _finalize(acc: _Accumulator, kappa: float, inertia: float, rate: float, thr: float,
+              opts: AnalysisOptions, scene: dict[str, Any]) -> AnalysisResults:
+    notes: list[str] = []
+    step = opts.grid_step
+    gphi = np.concatenate(acc.g_phi) if acc.g_phi else np.empty(0)
+    gtau = np.concatenate(acc.g_tau) if acc.g_tau else np.empty(0)
+    gv = np.concatenate(acc.g_v) if acc.g_v else np.empty(0)
+    events = SlipEvents.concat(acc.events, velocity_threshold=thr)
+    stat_tau = np.concatenate(acc.stat) if acc.stat else np.empty(0)
+
+    ac = None
+    if gtau.size >= 10:
+        try:
+            max_lag = int(min(round(opts.acf_max_lag / step), gtau.size - 1))
+            c = autocorrelation(gtau, max_lag=max_lag)
+            ac = fit_exponential_decay(np.arange(max_lag + 1) * step, c, min_lag=opts.acf_min_lag,
+                                       min_acf=opts.acf_min_acf)
+        except AnalysisError as err:
+            notes.append(f"autocorrelation: {err}")
+    else:
+        notes.append(f"angle grid: {gtau.size} points (plate moved {acc.phi_last - acc.phi_first:.3g} rad)")
+
+    n_eff = gtau.size * step / (2 * ac.phi_c) if ac and ac.phi_c > 0 else None
+
+    def pdf(x: np.ndarray, label: str, n_effective: float | None = None) -> TorquePDF | None:
+        try:
+            return torque_pdf(x, bins=opts.bins, confidence=opts.confidence,
+                              n_effective=None if n_effective is None else max(n_effective, 1.0))
+        except AnalysisError as err:
+            notes.append(f"{label}: {err}")
+            return None
+
+    tq = pdf(gtau, "torque PDF", n_eff)
+    det = pdf(events.tau_start, "torque at detachment")
+    sta = pdf(stat_tau, "torque at stationary velocity")
+
+    sv = None
+    if ac is not None:
+        Ms = tuple(m for m in opts.M if m == 1 or 2 * m <= gtau.size)
+        if len(Ms) < len(opts.M):
+            notes.append(f"sum variable: M > {gtau.size // 2} dropped (series too short)")
+        try:
+            sv = sum_variable(gtau, step=step, phi_c=ac.phi_c, M=Ms, overlapping=opts.overlapping_blocks)
+        except (AnalysisError, ParameterError) as err:
+            notes.append(f"sum variable: {err}")
+
+    fr = None
+    try:
+        fr = fit_friction(acc.fric.result(opts.friction_min_count))
+    except AnalysisError as err:
+        notes.append(f"friction: {err}")
+
+    tau_s = sp = None
+    if fr is not None and gtau.size:
+        tau_s = gtau - fr.tau_d(gv)
+        try:
+            sp = fit_ou_spectrum(angle_spectrum(tau_s, step=step, nperseg=opts.welch_nperseg),
+                                 k_max=opts.spectrum_k_max)
+        except AnalysisError as err:
+            notes.append(f"spectrum: {err}")
+
+    durations = _event_stats(events.duration, opts, "durations", notes)
+    sizes = _event_stats(events.size, opts, "sizes", notes)
+    try:
+        vel = acc.vel.result()
+    except AnalysisError as err:
+        vel = None
+        notes.append(f"velocity: {err}")
+    span = acc.t_last - acc.t_first
+    vmean = (acc.phi_last - acc.phi_first) / span if span > 0 else math.nan
+    return AnalysisResults(opts, kappa, inertia, rate, thr, acc.n, span, gphi, gtau, gv, tau_s, tq, det, sta,
+                           stat_tau, ac, sv, fr, sp, events, durations, sizes, vel, float(vmean), scene,
+                           tuple(notes))
+
+
+def analyze_arrays(t: np.ndarray, theta_d: np.ndarray, phi: np.ndarray, *, kappa: float, inertia: float,
+                   rate: float | None = None, options: AnalysisOptions | None = None,
+                   resolution: float | None = None, chunk_size: int = 100_000) -> AnalysisResults:
+    """Analyse encoder arrays (s, rad, rad) in memory; same code path as :func:`analyze_bag`.
+
+    ``rate`` defaults to ``(n - 1) / (t[-1] - t[0])``.
+    """
+    t = np.asarray(t, dtype=float)
+    theta_d = np.asarray(theta_d, dtype=float)
+    phi = np.asarray(phi, dtype=float)
+    if not (t.ndim == 1 and t.shape == theta_d.shape == phi.shape):
+        raise ParameterError("t/theta_d/phi", (t.shape, theta_d.shape, phi.shape), "1-D arrays of equal length")
+    if t.size < 2:
+        raise AnalysisError("need at least 2 samples")
+    if rate is None:
+        rate = (t.size - 1) / (t[-1] - t[0])
+
+    def gen() -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+        for i in range(0, t.size, chunk_size):
+            yield t[i:i + chunk_size], theta_d[i:i + chunk_size], phi[i:i + chunk_size]
+
+    return analyze_chunks(gen(), kappa=kappa, inertia=inertia, rate=float(rate), options=options,
+                          resolution=resolution)
+
+
+def _joint_columns(names: tuple[str, ...], joints: tuple[str, str]) -> tuple[int, int]:
+    if names and all(j in names for j in joints):
+        return names.index(joints[0]), names.index(joints[1])
+    return 0, 1
+
+
+def analyze_bag(path: str | Path, *, options: AnalysisOptions | None = None, encoder_topic: str = ENCODER_TOPIC,
+                joints: tuple[str, str] = ("motor", "plate"),
+                progress: Callable[[int, int], None] | None = None) -> AnalysisResults:
+    """Analyse a rosbag2 bag (MCAP or sqlite3) from its encoder JointState topic.
+
+    Parameters
+    ----------
+    path : str or Path
+        Bag directory.
+    options : AnalysisOptions, optional
+        kappa, inertia, rate and resolution default to the bag's scene.
+    encoder_topic : str
+        sensor_msgs/JointState topic with motor and plate angles (rad).
+    joints : (str, str)
+        Joint names of the motor and plate angle (columns 0 and 1 if absent).
+    progress : callable, optional
+        ``progress(done, total)`` in messages.
+
+    Raises
+    ------
+    BagError
+        Unreadable bag or missing topic.
+    ParameterError
+        kappa / inertia neither in the options nor in the bag's scene.
+    """
+    from shear_cell.recording.reader import BagReader
+
+    opts = options or AnalysisOptions()
+    with BagReader(path) as bag:
+        scene = bag.scene
+        kappa = opts.kappa if opts.kappa is not None else (scene.spring.kappa if scene else None)
+        inertia = opts.inertia if opts.inertia is not None else (scene.plate.inertia if scene else None)
+        if kappa is None or inertia is None:
+            raise ParameterError("analysis.kappa/inertia", (kappa, inertia),
+                                 "values from --config/options when the bag carries no scene")
+        resolution = opts.resolution if opts.resolution is not None else (
+            scene.encoder.resolution if scene else None)
+        total = bag.message_count(encoder_topic)
+        chunks = bag.iter_chunks(encoder_topic, chunk_size=opts.chunk_size)
+        first = next(chunks, None)
+        if first is None:
+            raise AnalysisError(f"{path}: topic {encoder_topic} has no messages")
+        rate = opts.rate if opts.rate is not None else (scene.encoder.rate if scene else None)
+        if rate is None:
+            dt = np.median(np.diff(first["t"]))
+            rate = 1.0 / float(dt)
+        i_m, i_p = _joint_columns(tuple(first.get("names", ())), joints)
+
+        def gen() -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+            for ch in (first, *()):
+                yield ch["t"], ch["position"][:, i_m], ch["position"][:, i_p]
+            for ch in chunks:
+                yield ch["t"], ch["position"][:, i_m], ch["position"][:, i_p]
+
+        cb = (lambda n: progress(n, total)) if progress is not None else None
+        return analyze_chunks(gen(), kappa=float(kappa), inertia=float(inertia), rate=float(rate), options=opts,
+                              resolution=resolution, scene=_flatten_scene(scene, bag.seed), progress=cb)
+
+
+def _jsonable(x: Any) -> Any:
+    if isinstance(x, float):
+        return x if math.isfinite(x) else None
+    if isinstance(x, (np.floating, np.integer)):
+        return _jsonable(x.item())
+    if isinstance(x, (list, tuple)):
+        return [_jsonable(v) for v in x]
+    if isinstance(x, dict):
+        return {k: _jsonable(v) for k, v in x.items()}
+    return x
+
+
+def write_results_json(results: AnalysisResults, path: str | Path) -> Path:
+    """Write the flat dotted-key results (NaN written as null) and return the path."""
+    p = Path(path)
+    p.write_text(json.dumps(_jsonable(results.to_flat()), indent=1, sort_keys=True) + "\n")
+    return p

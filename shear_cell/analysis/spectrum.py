@@ -1,0 +1,116 @@
+"""Power spectrum of the stochastic torque vs angle wavenumber and the OU fit.
+
+Convention (``physics.md``): S(k) = 2D / (a^2 + k^2) is the two-sided
+spectrum in angular wavenumber k (rad^-1) with var = (1/2pi) integral S dk
+= D/a. From the one-sided Welch density P(f) in cycles per rad,
+S(k = 2 pi f) = P(f) / 2.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy.optimize import least_squares
+from scipy.signal import welch
+from scipy.special import digamma
+
+from shear_cell.errors import AnalysisError, ParameterError
+
+__all__ = ["Spectrum", "SpectrumFit", "angle_spectrum", "fit_ou_spectrum", "ou_spectrum"]
+
+
+def ou_spectrum(k: np.ndarray, D: float, a: float) -> np.ndarray:
+    """S(k) = 2D / (a^2 + k^2) (N^2 m^2 rad)."""
+    k = np.asarray(k, dtype=float)
+    return 2 * D / (a * a + k * k)
+
+
+@dataclass(frozen=True)
+class Spectrum:
+    """Welch estimate: wavenumbers k (rad^-1), S(k) (N^2 m^2 rad), segments averaged."""
+
+    k: np.ndarray
+    S: np.ndarray
+    segments: int
+
+
+def angle_spectrum(x: np.ndarray, *, step: float, nperseg: int = 32768) -> Spectrum:
+    """Welch spectrum of a series on a uniform angle grid (two-sided convention above).
+
+    Parameters
+    ----------
+    x : array_like
+        Series on the grid (e.g. tau_s, N m).
+    step : float
+        Grid step (rad).
+    nperseg : int
+        Welch segment length (grid points); shortened to the series length.
+        The lowest resolved wavenumber is 2 pi / (nperseg step).
+    """
+    x = np.asarray(x, dtype=float)
+    if not step > 0:
+        raise ParameterError("spectrum.step", step, "a grid step > 0 (rad)")
+    if x.ndim != 1 or x.size < 16:
+        raise AnalysisError(f"spectrum: need >= 16 grid values, got {x.size}")
+    n = int(min(nperseg, x.size))
+    f, P = welch(x, fs=1.0 / step, nperseg=n, detrend="constant", scaling="density")
+    nseg = max(1, (x.size - n // 2) // (n - n // 2))
+    return Spectrum(2 * np.pi * f[1:], P[1:] / 2, nseg)
+
+
+@dataclass(frozen=True)
+class SpectrumFit:
+    """Fit of S(k) = 2D/(a^2+k^2): D (N^2 m^2/rad) and a (1/rad) with standard errors."""
+
+    D: float
+    a: float
+    D_err: float
+    a_err: float
+    k_range: tuple[float, float]
+    spectrum: Spectrum
+
+
+def fit_ou_spectrum(spec: Spectrum, *, k_max: float | None = None, k_min: float = 0.0) -> SpectrumFit:
+    """Least squares on log S over wavenumbers in [k_min, k_max].
+
+    Log-spaced wavenumbers weigh each decade alike; the Welch estimate's
+    log has constant variance (1/segments), so unweighted log residuals are
+    appropriate. Default ``k_max``: a fifth of the Nyquist wavenumber
+    (above, grid aliasing and the estimator's smoothing bend the spectrum).
+    """
+    k, S = spec.k, spec.S
+    kmax = float(k_max if k_max is not None else k[-1] / 5)
+    sel = (k >= k_min) & (k <= kmax) & (S > 0)
+    if np.count_nonzero(sel) < 4:
+        raise AnalysisError(f"spectrum fit: {np.count_nonzero(sel)} wavenumbers in range, need >= 4")
+    kk, ss = k[sel], S[sel]
+    # Bin into log-spaced groups (geometric mean of S, mean of k) so decades weigh alike.
+    edges = np.geomspace(kk[0], kk[-1] * (1 + 1e-12), min(60, kk.size) + 1)
+    idx = np.clip(np.searchsorted(edges, kk, side="right") - 1, 0, edges.size - 2)
+    cnt = np.bincount(idx)
+    ok = cnt > 0
+    kb = np.bincount(idx, kk)[ok] / cnt[ok]
+    # Linear mean of S within each group, then its log. A Welch value is about
+    # S chi2(2K)/(2K) with K segments, so a group of c values has
+    # E[log mean] = log S + digamma(cK) - log(cK): removed here.
+    nu = cnt[ok] * max(spec.segments, 1)
+    lsb = np.log(np.bincount(idx, ss)[ok] / cnt[ok]) - (digamma(nu) - np.log(nu))
+    w = np.sqrt(cnt[ok])
+
+    def resid(p: np.ndarray) -> np.ndarray:
+        D, a = np.exp(p)
+        return w * (np.log(ou_spectrum(kb, D, a)) - lsb)
+
+    s_low = float(np.exp(lsb[: max(1, lsb.size // 10)].mean()))
+    i_half = int(np.argmin(np.abs(np.exp(lsb) - s_low / 2)))
+    a0 = float(max(kb[i_half], 1e-6))
+    res = least_squares(resid, np.log([s_low * a0 * a0 / 2, a0]))
+    D, a = np.exp(res.x)
+    try:
+        J = res.jac
+        dof = max(1, kb.size - 2)
+        cov = np.linalg.inv(J.T @ J) * (2 * res.cost / dof)
+        D_err, a_err = float(D * np.sqrt(cov[0, 0])), float(a * np.sqrt(cov[1, 1]))
+    except np.linalg.LinAlgError:
+        D_err = a_err = float("nan")
+    return SpectrumFit(float(D), float(a), D_err, a_err, (float(kk[0]), float(kk[-1])), spec)

@@ -1,0 +1,137 @@
+"""Stability of the sum variable Z_M = sum_{i=1..M} tau(phi_i) / M on the angle grid.
+
+For a Gamma(r1) marginal with correlation rho^|i-j| between grid points, the
+Gamma whose mean and variance equal those of Z_M has the shape
+
+    r(M) = r1 M^2 / sum_{i,j=1..M} rho^|i-j|
+         = r1 M^2 / [M + 2 rho/(1-rho) (M - (1-rho^M)/(1-rho))]
+
+(Kotz et al.). It matches the first two moments exactly and nothing more:
+the third cumulant of Z_M depends on the three-point cumulants of the
+process, which the correlation function does not fix.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import stats
+
+from shear_cell.errors import AnalysisError, ParameterError
+
+__all__ = ["SumVariable", "kotz_shape", "sum_variable", "block_means"]
+
+
+def kotz_shape(r1: float, rho: float, M: int | np.ndarray) -> np.ndarray | float:
+    """Gamma shape of Z_M by mean/variance matching (see module docstring).
+
+    Parameters
+    ----------
+    r1 : float
+        Gamma shape of a single value (M = 1), > 0.
+    rho : float
+        Correlation between neighbouring grid values, in [0, 1).
+    M : int or array of int
+        Number of values summed, >= 1.
+    """
+    if not r1 > 0:
+        raise ParameterError("sum_variable.r1", r1, "a Gamma shape > 0")
+    if not 0 <= rho < 1:
+        raise ParameterError("sum_variable.rho", rho, "a correlation in [0, 1)")
+    Ma = np.asarray(M, dtype=float)
+    if np.any(Ma < 1):
+        raise ParameterError("sum_variable.M", M, "integers >= 1")
+    denom = Ma + 2 * rho / (1 - rho) * (Ma - (1 - rho ** Ma) / (1 - rho))
+    out = r1 * Ma ** 2 / denom
+    return out if out.ndim else float(out)
+
+
+def block_means(x: np.ndarray, M: int, *, overlapping: bool = True) -> np.ndarray:
+    """Means of M consecutive values: sliding (overlapping) or non-overlapping blocks."""
+    x = np.asarray(x, dtype=float)
+    if M < 1 or M > x.size:
+        raise ParameterError("sum_variable.M", M, f"an integer in [1, {x.size}] (series length)")
+    if overlapping:
+        c = np.concatenate([[0.0], np.cumsum(x - x.mean())])
+        return (c[M:] - c[:-M]) / M + x.mean()
+    n = x.size // M
+    return x[: n * M].reshape(n, M).mean(axis=1)
+
+
+@dataclass(frozen=True)
+class SumVariable:
+    """Rescaled distributions of Z_M.
+
+    Attributes
+    ----------
+    M : ndarray of int
+        Block lengths (grid points).
+    standardized : tuple of ndarray
+        (Z_M - mean)/std for each M (dimensionless).
+    ks_to_M1 : ndarray
+        Two-sample Kolmogorov-Smirnov distance of each standardized Z_M to M = 1.
+    measured_r : ndarray
+        mean^2 / variance of Z_M (moment Gamma shape; same matching as Kotz).
+    kotz_r : ndarray
+        r(M) predicted from ``r1`` and ``rho``.
+    r1 : float
+        Gamma shape used for M = 1.
+    rho : float
+        exp(-dphi / phi_c).
+    overlapping : bool
+        Sliding blocks (True) or disjoint blocks.
+    """
+
+    M: np.ndarray
+    standardized: tuple[np.ndarray, ...]
+    ks_to_M1: np.ndarray
+    measured_r: np.ndarray
+    kotz_r: np.ndarray
+    r1: float
+    rho: float
+    overlapping: bool
+
+
+def sum_variable(tau: np.ndarray, *, step: float, phi_c: float, M: tuple[int, ...] = (1, 16, 256, 512),
+                 r1: float | None = None, overlapping: bool = True) -> SumVariable:
+    """Z_M statistics of a torque series on a uniform angle grid.
+
+    Parameters
+    ----------
+    tau : array_like
+        Torque on the angle grid (N m), positive.
+    step : float
+        Grid step dphi (rad).
+    phi_c : float
+        Correlation angle (rad), for rho = exp(-step/phi_c).
+    M : tuple of int
+        Block lengths; must contain 1.
+    r1 : float, optional
+        Gamma shape of a single value for the Kotz prediction; default the
+        moment shape mean^2/var of the series (the matching Kotz assumes).
+    overlapping : bool
+        Sliding-window means (more samples, correlated) or disjoint blocks.
+    """
+    x = np.asarray(tau, dtype=float)
+    if x.ndim != 1:
+        raise ParameterError("tau", x.shape, "a 1-D series on the angle grid")
+    Ms = np.asarray(sorted(set(int(m) for m in M)), dtype=int)
+    if Ms.size == 0 or Ms[0] != 1:
+        raise ParameterError("sum_variable.M", tuple(M), "block lengths including 1")
+    if not step > 0 or not phi_c > 0:
+        raise ParameterError("sum_variable.step/phi_c", (step, phi_c), "positive angles (rad)")
+    if x.size < 2 * Ms[-1] if overlapping else x.size < 10 * Ms[-1]:
+        raise AnalysisError(f"sum_variable: {x.size} grid values are too few for M = {Ms[-1]}")
+    zs, meas = [], []
+    for m in Ms:
+        z = block_means(x, int(m), overlapping=overlapping)
+        sd = z.std()
+        if sd == 0:
+            raise AnalysisError(f"sum_variable: Z_{m} is constant")
+        zs.append((z - z.mean()) / sd)
+        meas.append(z.mean() ** 2 / z.var())
+    rho = float(np.exp(-step / phi_c))
+    r1v = float(meas[0] if r1 is None else r1)
+    ks = np.array([stats.ks_2samp(zs[0], z).statistic for z in zs])
+    return SumVariable(Ms, tuple(zs), ks, np.asarray(meas), np.asarray(kotz_shape(r1v, rho, Ms)), r1v, rho,
+                       overlapping)

@@ -1,0 +1,348 @@
+"""Shared plumbing of the shear_cell nodes (the only rclpy layer of the package).
+
+Every node of :mod:`shear_cell.nodes` is a :class:`ShearCellNode`: a thin
+adapter that maps parameters and messages onto the pure core. This module
+holds what every node needs and nothing node specific:
+
+- parameters declared from one table of :class:`Param` per node, with
+  ``ParameterDescriptor`` (description, ``FloatingPointRange`` /
+  ``IntegerRange``, ``read_only``); live changes are validated in an on-set
+  callback (accept, or reject with a reason naming key, value and allowed
+  range) and applied in a separate post-set callback;
+- QoS profiles and topic types read from the topic contract
+  ``msg_docs/topics.yaml`` (:func:`load_contract`), so publishers and
+  subscriptions cannot drift from the documentation;
+- ``/diagnostics`` at 1 Hz of wall time (message rates, counts, drops,
+  last error);
+- ``/shear_cell/progress``: flow control. Each consumer node reports the
+  simulated time up to which it has processed its input; ``plate_sim``
+  keeps a bounded lead over the slowest one so no reliable queue
+  (depth 1000) ever overflows, at any real-time factor;
+- readiness: a node reports ready (progress stamp -1 s) once its
+  publishers and subscriptions are matched with the nodes of the running
+  graph (``graph_nodes`` parameter), so nothing published at start-up is lost;
+- :func:`run`: ``-h``/``--help`` before ``rclpy.init``, an explicit
+  ``EventsExecutor`` (falls back to ``SingleThreadedExecutor``), clean exit
+  on SIGINT, SIGTERM (rclpy's signal handlers shut the context down) and
+  ``ExternalShutdownException``.
+
+Time stamps are converted with :func:`stamp_to_ns` / :func:`ns_to_s`
+(``ns / 1e9``, correctly rounded) everywhere, so a bag read offline gives
+bit-identical times.
+"""
+from __future__ import annotations
+
+import sys
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from typing import Any
+
+from shear_cell.nodes.contract import (COMMON_PARAMS, NODE_NAMES, PROGRESS_TOPIC, READY_NS, Param,
+                                       config_dir, contract_path, expected_peers, help_text,
+                                       load_contract, ns_to_s, raw_stamp_ns, s_to_ns, stamp_to_ns,
+                                       topics_of)
+
+__all__ = ["COMMON_PARAMS", "NODE_NAMES", "PROGRESS_TOPIC", "READY_NS", "Param", "ShearCellNode",
+           "config_dir", "contract_path", "expected_peers", "help_text", "load_contract",
+           "make_executor", "msg_class", "ns_to_s", "qos_profile", "raw_stamp_ns", "run",
+           "s_to_ns", "stamp_to_ns", "topics_of"]
+
+
+# --------------------------------------------------------------------------- QoS
+def qos_profile(name: str, contract: dict[str, Any] | None = None) -> Any:
+    """``rclpy.qos.QoSProfile`` of a named profile of the contract."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+    c = contract or load_contract()
+    p = c["qos_profiles"][name]
+    return QoSProfile(
+        reliability={"reliable": ReliabilityPolicy.RELIABLE,
+                     "best_effort": ReliabilityPolicy.BEST_EFFORT}[p["reliability"]],
+        durability={"volatile": DurabilityPolicy.VOLATILE,
+                    "transient_local": DurabilityPolicy.TRANSIENT_LOCAL}[p["durability"]],
+        history={"keep_last": HistoryPolicy.KEEP_LAST, "keep_all": HistoryPolicy.KEEP_ALL}[p["history"]],
+        depth=int(p["depth"]))
+
+
+def msg_class(type_name: str) -> Any:
+    """Python message class of ``pkg/msg/Type``."""
+    import importlib
+    pkg, kind, name = type_name.split("/")
+    return getattr(importlib.import_module(f"{pkg}.{kind}"), name)
+
+
+# --------------------------------------------------------------------------- diagnostics
+@dataclass
+class Counters:
+    """Message counters of one node, reported on /diagnostics."""
+
+    received: dict[str, int] = field(default_factory=dict)
+    sent: dict[str, int] = field(default_factory=dict)
+    drops: int = 0
+    errors: int = 0
+    last_error: str = ""
+    _prev: dict[str, int] = field(default_factory=dict)
+    _prev_wall: float = field(default_factory=time.monotonic)
+
+    def rates(self) -> dict[str, float]:
+        """Message rates (Hz of wall time) since the previous call, per 'rx topic'/'tx topic'."""
+        now = time.monotonic()
+        dt = max(now - self._prev_wall, 1e-9)
+        cur = {f"rx {k}": v for k, v in self.received.items()}
+        cur.update({f"tx {k}": v for k, v in self.sent.items()})
+        out = {k: (v - self._prev.get(k, 0)) / dt for k, v in cur.items()}
+        self._prev, self._prev_wall = cur, now
+        return out
+
+
+def _rclpy_node_base() -> type:
+    from rclpy.node import Node
+    return Node
+
+
+class ShearCellNode(_rclpy_node_base()):  # type: ignore[misc]
+    """Base class of the shear_cell nodes (see the module docstring).
+
+    Subclasses set ``NAME``, ``PARAMS`` and ``SUMMARY``, call
+    ``super().__init__()``, create their endpoints with :meth:`publisher` /
+    :meth:`subscription`, and may override :meth:`validate` (cross-parameter
+    checks), :meth:`apply` (live changes), :meth:`ready_extra`,
+    :meth:`diagnostic_values` and :meth:`on_shutdown`.
+    """
+
+    NAME = "node"
+    PARAMS: tuple[Param, ...] = ()
+    SUMMARY = ""
+
+    def __init__(self, **kwargs: Any) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.clock import Clock, ClockType
+        from std_msgs.msg import Header
+        super().__init__(self.NAME, **kwargs)
+        self.contract = load_contract()
+        self.counters = Counters()
+        self._table = {p.name: p for p in self.PARAMS + COMMON_PARAMS}
+        self.p: dict[str, Any] = {}
+        for spec in self._table.values():
+            value = self.declare_parameter(spec.name, spec.default, spec.descriptor()).value
+            reason = spec.check(value)
+            if reason:
+                raise ValueError(reason)
+            self.p[spec.name] = value
+        reason = self.validate(dict(self.p))
+        if reason:
+            raise ValueError(reason)
+        self.add_on_set_parameters_callback(self._on_set)
+        self.add_post_set_parameters_callback(self._post_set)
+        self.graph = list(self.p["graph_nodes"])
+        self._wall = Clock(clock_type=ClockType.STEADY_TIME)
+        self._endpoints: list[tuple[str, str, Any]] = []   # (role, topic, handle)
+        self._diag_pub = self.publisher("/diagnostics", DiagnosticArray, count=False)
+        self._progress_pub = None
+        if PROGRESS_TOPIC in topics_of(self.NAME, "producers", self.contract):
+            self._progress_pub = self.publisher(PROGRESS_TOPIC, Header, count=False)
+        self._progress_ns: int | None = None
+        self._progress_sent: int | None = None
+        self.is_ready = False
+        self._diag_timer = self.create_timer(self.p["diagnostics_period"], self._publish_diagnostics,
+                                             clock=self._wall)
+        self._progress_timer = self.create_timer(self.p["progress_period"], self._tick_progress,
+                                                 clock=self._wall)
+
+    # -- parameters ----------------------------------------------------------------------
+    def validate(self, values: dict[str, Any]) -> str | None:
+        """Cross-parameter check of the would-be values; return a rejection reason or None."""
+        return None
+
+    def apply(self, changed: dict[str, Any]) -> None:
+        """Apply accepted live parameter changes (``self.p`` is already updated)."""
+
+    def _on_set(self, params: list[Any]) -> Any:
+        from rcl_interfaces.msg import SetParametersResult
+        new = dict(self.p)
+        for prm in params:
+            spec = self._table.get(prm.name)
+            if spec is None:
+                continue  # e.g. use_sim_time: handled by rclpy
+            reason = spec.check(prm.value)
+            if reason:
+                return SetParametersResult(successful=False, reason=reason)
+            new[prm.name] = prm.value
+        reason = self.validate(new)
+        return SetParametersResult(successful=reason is None, reason=reason or "")
+
+    def _post_set(self, params: list[Any]) -> None:
+        changed = {p.name: p.value for p in params if p.name in self._table}
+        if not changed or not hasattr(self, "p"):
+            return
+        self.p.update(changed)
+        try:
+            self.apply(changed)
+        except Exception as err:  # noqa: BLE001 - reported on /diagnostics, node keeps running
+            self.error(f"applying {changed}: {err}")
+
+    # -- endpoints -----------------------------------------------------------------------
+    def _topic(self, topic: str, role: str) -> dict[str, Any]:
+        t = self.contract["topics"].get(topic)
+        if t is None or self.NAME not in t.get(role, []):
+            raise ValueError(f"{self.NAME}: topic {topic} is not in msg_docs/topics.yaml "
+                             f"with {self.NAME} among its {role}")
+        return t
+
+    def publisher(self, topic: str, msg_type: Any = None, *, count: bool = True) -> Any:
+        """Publisher of a contract topic (type and QoS from topics.yaml)."""
+        t = self._topic(topic, "producers")
+        pub = self.create_publisher(msg_type or msg_class(t["type"]), topic,
+                                    qos_profile(t["qos"], self.contract))
+        self._endpoints.append(("producers", topic, pub))
+        if count:
+            self.counters.sent.setdefault(topic, 0)
+        return pub
+
+    def subscription(self, topic: str, callback: Callable[[Any], None], *, raw: bool = False,
+                     msg_type: Any = None, qos: str | None = None) -> Any:
+        """Subscription of a contract topic (type and QoS from topics.yaml)."""
+        t = self._topic(topic, "consumers")
+        allowed = t.get("subscriber_qos", [t["qos"]])
+        name = qos or allowed[0]
+        if name not in allowed:
+            raise ValueError(f"{topic}: QoS {name} not allowed for subscribers ({allowed})")
+        sub = self.create_subscription(msg_type or msg_class(t["type"]), topic, callback,
+                                       qos_profile(name, self.contract), raw=raw)
+        self._endpoints.append(("consumers", topic, sub))
+        self.counters.received.setdefault(topic, 0)
+        return sub
+
+    # -- readiness, progress, diagnostics ---------------------------------------------------
+    def ready_extra(self) -> bool:
+        """Node-specific start-up condition (e.g. the latched scene has arrived)."""
+        return True
+
+    def unmatched(self) -> list[str]:
+        """Endpoints not yet matched with the expected nodes of the graph."""
+        missing = []
+        for role, topic, handle in self._endpoints:
+            if topic in (PROGRESS_TOPIC, "/diagnostics"):
+                continue
+            if role == "producers":
+                want = expected_peers(self.NAME, topic, "consumers", self.graph, self.contract)
+                have = handle.get_subscription_count()
+            else:
+                want = expected_peers(self.NAME, topic, "producers", self.graph, self.contract)
+                have = self.count_publishers(topic)
+            if have < want:
+                missing.append(f"{topic} ({have}/{want})")
+        return missing
+
+    def report_progress(self, t_ns: int) -> None:
+        """All input up to simulated time ``t_ns`` (ns) has been processed."""
+        self._progress_ns = t_ns
+
+    def _tick_progress(self) -> None:
+        if not self.is_ready:
+            if self.unmatched() or not self.ready_extra():
+                return
+            self.is_ready = True
+            self.get_logger().info("ready: all endpoints matched")
+            if self._progress_ns is None:
+                self._progress_ns = READY_NS
+            self.on_ready()
+        if self._progress_pub is None or self._progress_ns == self._progress_sent:
+            return
+        from std_msgs.msg import Header
+        t = self._progress_ns
+        msg = Header(frame_id=self.NAME)
+        msg.stamp.sec, msg.stamp.nanosec = divmod(t, 1_000_000_000)
+        self._progress_pub.publish(msg)
+        self._progress_sent = t
+
+    def on_ready(self) -> None:
+        """Called once when every endpoint is matched."""
+
+    def error(self, text: str) -> None:
+        """Record an error (logged, counted, shown on /diagnostics)."""
+        self.counters.errors += 1
+        self.counters.last_error = text
+        self.get_logger().error(text)
+
+    def diagnostic_values(self) -> dict[str, Any]:
+        """Node-specific key/values for /diagnostics."""
+        return {}
+
+    def _publish_diagnostics(self) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+        c = self.counters
+        values = {f"rate {k} (Hz)": f"{v:.1f}" for k, v in c.rates().items()}
+        values.update({f"count rx {k}": str(v) for k, v in c.received.items()})
+        values.update({f"count tx {k}": str(v) for k, v in c.sent.items()})
+        values.update({"drops": str(c.drops), "errors": str(c.errors), "last_error": c.last_error,
+                       "ready": str(self.is_ready)})
+        values.update({k: str(v) for k, v in self.diagnostic_values().items()})
+        level = DiagnosticStatus.OK
+        if c.drops:
+            level = DiagnosticStatus.WARN
+        if c.errors:
+            level = DiagnosticStatus.ERROR
+        status = DiagnosticStatus(level=level, name=self.get_fully_qualified_name(),
+                                  message=c.last_error or ("ok" if self.is_ready else "waiting for peers"),
+                                  hardware_id=self.NAME,
+                                  values=[KeyValue(key=k, value=v) for k, v in values.items()])
+        msg = DiagnosticArray(status=[status])
+        msg.header.stamp = self.get_clock().now().to_msg()
+        self._diag_pub.publish(msg)
+
+    def on_shutdown(self) -> None:
+        """Called once after spinning stops (context may be shut down: do not publish)."""
+
+
+# --------------------------------------------------------------------------- main
+def make_executor() -> Any:
+    """``rclpy.experimental.EventsExecutor`` (5-10x faster), else ``SingleThreadedExecutor``."""
+    try:
+        from rclpy.experimental import EventsExecutor
+        return EventsExecutor()
+    except Exception:  # noqa: BLE001 - experimental API missing or failing: use the default
+        from rclpy.executors import SingleThreadedExecutor
+        return SingleThreadedExecutor()
+
+
+def run(node_cls: type[ShearCellNode], argv: Sequence[str] | None = None) -> int:
+    """Run one node until SIGINT/SIGTERM; return the process exit code.
+
+    ``-h``/``--help`` (before any ``--ros-args``) prints the node's topics and
+    parameters and returns 0 without initialising rclpy.
+    """
+    argv = list(sys.argv if argv is None else argv)
+    user = argv[1:argv.index("--ros-args")] if "--ros-args" in argv else argv[1:]
+    if "-h" in user or "--help" in user:
+        summary = node_cls.SUMMARY or sys.modules[node_cls.__module__].__doc__ or ""
+        print(help_text(node_cls.NAME, node_cls.PARAMS, summary))
+        return 0
+    if user:
+        print(f"{node_cls.NAME}: unexpected arguments {user} (see -h)", file=sys.stderr)
+        return 2
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    rclpy.init(args=argv)
+    node = None
+    code = 0
+    try:
+        node = node_cls()
+        executor = make_executor()
+        executor.add_node(node)
+        executor.spin()
+        code = getattr(node, "exit_code", 0)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        code = getattr(node, "exit_code", 0) if node is not None else 0
+    except ValueError as err:  # bad parameters at start-up
+        print(f"{node_cls.NAME}: error: {err}", file=sys.stderr)
+        code = 2
+    finally:
+        if node is not None:
+            try:
+                node.on_shutdown()
+            finally:
+                node.destroy_node()
+        if rclpy.ok():
+            rclpy.shutdown()
+    return code

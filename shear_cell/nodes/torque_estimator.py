@@ -1,0 +1,147 @@
+"""``torque_estimator`` node: reaction torque from the encoder stream only.
+
+Feeds ``/encoder/joint_states`` (raw subscription, decoded in batches) to
+:class:`shear_cell.estimator.StreamingTorqueEstimator` (Savitzky-Golay
+smoothing and derivatives over ``window`` samples; tau = kappa (theta_D -
+phi) - I phi'', sign of physics.md) and publishes, per encoder sample and
+``window // 2`` samples later:
+
+- ``/torque/estimate`` (WrenchStamped, torque.z = tau, N m),
+- ``/torque/plate_velocity`` (TwistStamped, angular.z = phi' rad/s,
+  angular.x = smoothed phi rad, angular.y = phi'' rad/s^2),
+- with ``angle_grid``, ``/torque/angle_grid`` (WrenchStamped, force.x =
+  grid angle, torque.z = tau there) from
+  :class:`shear_cell.estimator.StreamingAngleResampler` (grid ``grid_step``).
+
+kappa and I come from the latched ``/shear_cell/scene`` unless the
+``kappa``/``inertia`` parameters are >= 0; the sample rate from the scene's
+``encoder.rate`` unless ``rate`` > 0.
+"""
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from shear_cell.nodes.common import Param, ShearCellNode, run
+
+ENCODER = "/encoder/joint_states"
+
+
+class TorqueEstimator(ShearCellNode):
+    """Streaming torque estimate from encoder angles."""
+
+    NAME = "torque_estimator"
+    PARAMS = (
+        Param("window", 51, "Savitzky-Golay window (samples, odd)", low=5, high=10001, read_only=True),
+        Param("polyorder", 3, "Savitzky-Golay polynomial order", low=2, high=10, read_only=True),
+        Param("kappa", -1.0, "spring stiffness (N m/rad); < 0 = the scene's spring.kappa",
+              low=-1.0, high=1e3, read_only=True),
+        Param("inertia", -1.0, "moment of inertia (kg m^2); < 0 = the scene's plate.inertia",
+              low=-1.0, high=1e3, read_only=True),
+        Param("rate", 0.0, "encoder sample rate (Hz); 0 = the scene's encoder.rate", low=0.0,
+              high=1e6, read_only=True),
+        Param("angle_grid", True, "also publish tau on the uniform plate-angle grid", read_only=True),
+        Param("grid_step", 1e-3, "plate-angle grid step (rad)", low=1e-6, high=1.0, read_only=True),
+        Param("batch", 50, "encoder messages decoded per batch", low=1, high=1000, read_only=True),
+        Param("process_period", 0.005, "wall-clock period of batch processing (s)",
+              low=0.0005, high=1.0, read_only=True),
+    )
+
+    def validate(self, values: dict[str, Any]) -> str | None:
+        if values["window"] % 2 == 0:
+            return f"window={values['window']} is not allowed: expected an odd number of samples"
+        if not values["polyorder"] < values["window"]:
+            return (f"polyorder={values['polyorder']} is not allowed: expected polyorder < window "
+                    f"= {values['window']}")
+        return None
+
+    def __init__(self) -> None:
+        super().__init__()
+        from std_msgs.msg import String
+
+        from shear_cell.recording.messages import joint_state_layout
+        self.estimator: Any = None
+        self.resampler: Any = None
+        self.layout = joint_state_layout(("motor", "plate"), 2, 0, 0)
+        self.buf: list[bytes] = []
+        self.pub_tau = self.publisher("/torque/estimate")
+        self.pub_vel = self.publisher("/torque/plate_velocity")
+        self.pub_grid = self.publisher("/torque/angle_grid") if self.p["angle_grid"] else None
+        self.subscription("/shear_cell/scene", self._on_scene, msg_type=String)
+        self._timer = self.create_timer(self.p["process_period"], self._flush, clock=self._wall)
+
+    def _on_scene(self, msg: Any) -> None:
+        from shear_cell.estimator import StreamingAngleResampler, StreamingTorqueEstimator
+        from shear_cell.scenes import scene_from_yaml
+        self.counters.received["/shear_cell/scene"] += 1
+        if self.estimator is not None:
+            return
+        scene, _ = scene_from_yaml(msg.data)
+        kappa = self.p["kappa"] if self.p["kappa"] >= 0 else scene.spring.kappa
+        inertia = self.p["inertia"] if self.p["inertia"] >= 0 else scene.plate.inertia
+        rate = self.p["rate"] if self.p["rate"] > 0 else scene.encoder.rate
+        self.estimator = StreamingTorqueEstimator(kappa, inertia, int(self.p["window"]),
+                                                  int(self.p["polyorder"]), rate)
+        if self.pub_grid is not None:
+            self.resampler = StreamingAngleResampler(float(self.p["grid_step"]), 1)
+        self.subscription(ENCODER, self._on_encoder, raw=True)
+        self.get_logger().info(f"kappa {kappa} N m/rad, I {inertia} kg m^2, rate {rate} Hz, "
+                               f"window {self.p['window']}")
+
+    def ready_extra(self) -> bool:
+        return self.estimator is not None
+
+    def _on_encoder(self, cdr: bytes) -> None:
+        self.buf.append(cdr)
+        if len(self.buf) >= self.p["batch"]:
+            self._flush()
+
+    def _flush(self) -> None:
+        if not self.buf:
+            return
+        from shear_cell.recording.messages import twist_stamped_cdr, wrench_stamped_cdr
+        raws, self.buf = self.buf, []
+        self.counters.received[ENCODER] += len(raws)
+        rec, ok = self.layout.decode(raws)
+        if not ok.all():
+            self.error(f"{ENCODER}: {int((~ok).sum())} message(s) with an unexpected layout skipped")
+            rec = rec[ok]
+        if rec.size == 0:
+            return
+        t_ns = rec["sec"].astype(np.int64) * 1_000_000_000 + rec["nanosec"].astype(np.int64)
+        pos = rec["position"]
+        est = self.estimator.push(t_ns / 1e9, pos[:, 0], pos[:, 1])
+        if len(est):
+            out_ns = np.round(est.t * 1e9).astype(np.int64)
+            pt, pv = self.pub_tau.publish, self.pub_vel.publish
+            for a, b in zip(wrench_stamped_cdr(out_ns, "plate", torque_z=est.tau),
+                            twist_stamped_cdr(out_ns, "plate", angular_z=est.v, angular_x=est.phi,
+                                              angular_y=est.acc)):
+                pt(a)
+                pv(b)
+            self.counters.sent["/torque/estimate"] += len(out_ns)
+            self.counters.sent["/torque/plate_velocity"] += len(out_ns)
+            if self.resampler is not None:
+                grid = self.resampler.push(est.phi, est.t, est.tau)
+                if len(grid):
+                    g_ns = np.round(grid.t * 1e9).astype(np.int64)
+                    for c in wrench_stamped_cdr(g_ns, "plate", torque_z=grid.values[0], force_x=grid.phi):
+                        self.pub_grid.publish(c)
+                    self.counters.sent["/torque/angle_grid"] += len(g_ns)
+        self.report_progress(int(t_ns[-1]))
+
+    def diagnostic_values(self) -> dict[str, Any]:
+        if self.estimator is None:
+            return {"scene": "waiting"}
+        return {"kappa (N m/rad)": self.estimator.kappa, "inertia (kg m^2)": self.estimator.inertia,
+                "window": self.estimator.window, "delay (samples)": self.estimator.delay}
+
+
+def main(argv: list[str] | None = None) -> int:
+    """Entry point of the ``torque_estimator`` executable."""
+    return run(TorqueEstimator, argv)
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,259 @@
+"""Offline simulator of the shear cell: the contract of COMMON.md.
+
+:class:`Simulator` builds the stepper from only the effects a scene switches
+on (a scene without noise draws no random numbers; ``plate.inertia = 0``
+selects the overdamped stepper) and advances it in chunks; the ground-truth
+samples at ``k / output.rate`` come back as a :class:`GroundTruth`.
+
+Initial state (t = 0): spring relaxed (stretch 0), plate at phi = 0, at
+rest and stuck; it detaches when the stick rule says so.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, fields
+
+import numpy as np
+
+from shear_cell.errors import ParameterError, SimulationError
+from shear_cell.motor.drive import DriveProfile, drive_from_spec
+from shear_cell.plate.friction import friction_law, friction_params
+from shear_cell.plate.kernels import (N_OUT, N_STATE, O_PHI, O_S, O_STUCK, O_T, O_TD, O_TH, O_TS,
+                                      O_V, O_W, SCHEMES, ST_STUCK, advance)
+from shear_cell.plate.landscape import make_landscape
+from shear_cell.scenes.spec import Scene
+
+#: largest dt * max|tau_d'| / I accepted per inertial scheme (stability of the
+#: damping / weakening part; euler is linearly implicit in the friction slope)
+SLOPE_BOUND = {"euler": 0.5, "rk2": 1.0, "rk4": 2.0}
+#: dt <= T / PERIOD_STEPS with T = 2 pi sqrt(I / kappa)
+PERIOD_STEPS = 20.0
+#: overdamped: dt <= OVERDAMPED_RELAX * gamma / kappa
+OVERDAMPED_RELAX = 1.0
+
+
+@dataclass(frozen=True)
+class GroundTruth:
+    """Ground-truth samples, 1-D arrays of equal length n (SI units).
+
+    Attributes
+    ----------
+    t : time (s), exactly ``k * (1 / output.rate)``.
+    theta_d : motor angle theta_D (rad).
+    stretch : spring stretch theta_D - phi (rad), integrated as a state.
+    phi : plate angle (rad).
+    omega_d : motor angular velocity (rad/s).
+    v : plate angular velocity phi' (rad/s), >= 0.
+    tau_d : deterministic friction torque (N m); while stuck the static
+        friction ``kappa * stretch - tau_s``.
+    tau_s : stochastic torque tau_s(phi) (N m).
+    stuck : True while the plate sticks.
+    """
+
+    t: np.ndarray
+    theta_d: np.ndarray
+    stretch: np.ndarray
+    phi: np.ndarray
+    omega_d: np.ndarray
+    v: np.ndarray
+    tau_d: np.ndarray
+    tau_s: np.ndarray
+    stuck: np.ndarray
+
+    @property
+    def tau(self) -> np.ndarray:
+        """Reaction torque of the beads tau = tau_d + tau_s = kappa stretch - I phi'' (N m)."""
+        return self.tau_d + self.tau_s
+
+    def __len__(self) -> int:
+        return int(self.t.size)
+
+    @staticmethod
+    def concat(parts: list[GroundTruth] | tuple[GroundTruth, ...]) -> GroundTruth:
+        """Concatenate chunks in order."""
+        if len(parts) == 0:
+            return _empty_truth()
+        return GroundTruth(**{f.name: np.concatenate([getattr(p, f.name) for p in parts])
+                              for f in fields(GroundTruth)})
+
+
+def _empty_truth() -> GroundTruth:
+    z = np.zeros(0)
+    return GroundTruth(z, z, z, z, z, z, z, z, np.zeros(0, dtype=bool))
+
+
+def max_dt(scene: Scene, scheme: str | None = None) -> float:
+    """Largest accepted ``integrator.dt`` (s) for ``scene`` (and ``scheme``).
+
+    Inertial schemes: ``dt <= T/20`` with ``T = 2 pi sqrt(I/kappa)`` and
+    ``dt * max|tau_d'| / I <= SLOPE_BOUND[scheme]``. Overdamped:
+    ``dt <= gamma / kappa``.
+    """
+    scheme = effective_scheme(scene) if scheme is None else scheme
+    kappa = scene.spring.kappa
+    inertia = scene.plate.inertia
+    if scheme == "overdamped":
+        return OVERDAMPED_RELAX * scene.friction.gamma / kappa
+    law = friction_law(scene.friction)
+    bound = 2.0 * math.pi * math.sqrt(inertia / kappa) / PERIOD_STEPS
+    slope = law.max_slope(scene.friction)
+    if slope > 0.0:
+        bound = min(bound, SLOPE_BOUND[scheme] * inertia / slope)
+    return bound
+
+
+def effective_scheme(scene: Scene) -> str:
+    """The stepper a scene gets: ``overdamped`` when ``plate.inertia == 0``."""
+    return "overdamped" if scene.plate.inertia == 0.0 else scene.integrator.scheme
+
+
+def check_integrable(scene: Scene) -> str:
+    """Validate what the simulator needs; return the effective scheme name.
+
+    Raises
+    ------
+    ParameterError
+        Naming the key, its value and the allowed range.
+    """
+    kappa = scene.spring.kappa
+    if not (isinstance(kappa, (int, float)) and math.isfinite(kappa) and kappa > 0.0):
+        raise ParameterError("spring.kappa", kappa, "a finite number > 0 N m/rad")
+    inertia = scene.plate.inertia
+    if not (isinstance(inertia, (int, float)) and math.isfinite(inertia) and inertia >= 0.0):
+        raise ParameterError("plate.inertia", inertia, "a finite number >= 0 kg m^2")
+    law = friction_law(scene.friction)
+    rate = scene.output.rate
+    if not (math.isfinite(rate) and rate > 0.0):
+        raise ParameterError("output.rate", rate, "a finite number > 0 Hz")
+    scheme = scene.integrator.scheme
+    if scheme not in SCHEMES:
+        raise ParameterError("integrator.scheme", scheme, f"one of {sorted(SCHEMES)}")
+    if inertia > 0.0 and scheme == "overdamped":
+        raise ParameterError("integrator.scheme", scheme,
+                             "euler, rk2 or rk4 when plate.inertia > 0 (overdamped needs inertia 0)")
+    eff = effective_scheme(scene)
+    if eff == "overdamped":
+        if not law.monotone or scene.friction.gamma <= 0.0:
+            raise ParameterError("friction.law", scene.friction.law,
+                                 "'linear' with friction.gamma > 0 when plate.inertia = 0 "
+                                 "(the overdamped limit needs monotone friction)")
+    dt = scene.integrator.dt
+    if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
+        raise ParameterError("integrator.dt", dt, "a finite number > 0 s")
+    bound = max_dt(scene, eff)
+    if dt > bound:
+        if eff == "overdamped":
+            why = f"<= {bound:.6g} s (gamma/kappa for the overdamped stepper)"
+        else:
+            why = (f"<= {bound:.6g} s for scheme {eff} (T/{PERIOD_STEPS:g} with "
+                   f"T = 2 pi sqrt(I/kappa), and dt max|tau_d'|/I <= {SLOPE_BOUND[eff]:g})")
+        raise ParameterError("integrator.dt", dt, why)
+    return eff
+
+
+class Simulator:
+    """Stick-slip simulator of one scene and seed.
+
+    Parameters
+    ----------
+    scene : Scene
+        Fully resolved scene (SI units).
+    seed : int
+        Seed of the landscape (unused, but recorded, without noise).
+
+    Raises
+    ------
+    ParameterError
+        If the scene cannot be integrated (bad stepper, dt too large, ...).
+
+    Examples
+    --------
+    >>> from shear_cell.scenes.spec import Scene
+    >>> sim = Simulator(Scene(), seed=1)
+    >>> gt = sim.run(0.01)
+    >>> gt.t[0], len(gt)
+    (0.0, 11)
+    """
+
+    def __init__(self, scene: Scene, seed: int) -> None:
+        self.scene = scene
+        self.seed = int(seed)
+        self.scheme = check_integrable(scene)
+        self._scheme_id = SCHEMES[self.scheme]
+        self._drive: DriveProfile = drive_from_spec(scene.drive)
+        self._law, self._fp = friction_params(scene.friction)
+        self._land = make_landscape(scene.landscape, self.seed)
+        self._period = 1.0 / scene.output.rate
+        self._state = np.zeros(N_STATE)
+        self._state[ST_STUCK] = 1.0
+        self._k_next = 0
+        self._t = 0.0
+
+    @property
+    def t(self) -> float:
+        """Time (s) up to which :meth:`run` has advanced."""
+        return self._t
+
+    @property
+    def drive(self) -> DriveProfile:
+        """The drive profile in force (including overrides)."""
+        return self._drive
+
+    def set_drive_speed(self, omega: float, t_from: float | None = None) -> None:
+        """Hold ``omega_D = omega`` (rad/s) from ``t_from`` (s; default: now) on.
+
+        Raises
+        ------
+        ParameterError
+            ``omega`` negative or not finite, or ``t_from`` before :attr:`t`.
+        """
+        t_from = self._t if t_from is None else float(t_from)
+        if not (math.isfinite(t_from) and t_from >= self._t):
+            raise ParameterError("t_from", t_from, f"a time >= the current time {self._t} s")
+        self._drive = self._drive.override(float(omega), t_from)
+
+    def run(self, t_end: float) -> GroundTruth:
+        """Advance to ``t_end`` (s); return the samples ``k / rate`` in ``(t_prev, t_end]``.
+
+        The first call also returns t = 0. The state is kept at the last
+        sample time, so ``run(1); run(2)`` equals ``run(2)`` bitwise.
+
+        Raises
+        ------
+        ParameterError
+            ``t_end`` before the current time or not finite.
+        SimulationError
+            If the landscape window is left or the state stops being finite.
+        """
+        t_end = float(t_end)
+        if not (math.isfinite(t_end) and t_end >= self._t):
+            raise ParameterError("t_end", t_end, f"a finite time >= the current time {self._t} s")
+        k1 = int(math.floor(t_end / self._period))
+        while (k1 + 1) * self._period <= t_end:
+            k1 += 1
+        while k1 >= 0 and k1 * self._period > t_end:
+            k1 -= 1
+        self._t = t_end
+        n = k1 - self._k_next + 1
+        if n <= 0:
+            return _empty_truth()
+        out = np.empty((n, N_OUT))
+        d = self._drive
+        ls = self._land
+        sc = self.scene
+        status = advance(self._state, d.tk, d.wk, d.sk, d.thk, self._law, self._fp,
+                         float(sc.plate.inertia), float(sc.spring.kappa), self._scheme_id,
+                         float(sc.integrator.dt), ls.seed, ls.li, ls.lf, ls.base, ls.cxl, ls.cxr,
+                         ls.mc, ls.sdl, self._period, self._k_next, k1, out)
+        if status == 1:
+            raise SimulationError("the plate angle left the landscape window (moved backwards "
+                                  "by more than the ring buffer)")
+        if status != 0:
+            raise SimulationError(f"the state stopped being finite near t = {self._state[0]} s "
+                                  f"(scene {sc.name!r}); reduce integrator.dt")
+        self._k_next = k1 + 1
+        return GroundTruth(t=out[:, O_T].copy(), theta_d=out[:, O_TH].copy(),
+                           stretch=out[:, O_S].copy(), phi=out[:, O_PHI].copy(),
+                           omega_d=out[:, O_W].copy(), v=out[:, O_V].copy(),
+                           tau_d=out[:, O_TD].copy(), tau_s=out[:, O_TS].copy(),
+                           stuck=out[:, O_STUCK] != 0.0)

@@ -1,0 +1,325 @@
+"""rosbag2 reader: stream a topic as chunks of numpy arrays.
+
+Reads MCAP and sqlite3 bags (directories with metadata.yaml, or a bare
+``.mcap``/``.db3`` file) written by :class:`~shear_cell.recording.writer.BagWriter`
+or by ``ros2 bag record``. Messages of a topic are decoded ``chunk_size`` at
+a time (memory flat in bag length): fixed-layout messages through the
+numpy batch codec of :mod:`shear_cell.recording.messages`, anything else
+(other layouts, big-endian CDR, other types) through the rosbags typestore.
+
+Time ``t`` of a sample is its header stamp (s) where the type has one,
+the ``clock`` field for rosgraph_msgs/Clock, the log time otherwise.
+"""
+from __future__ import annotations
+
+from collections.abc import Callable, Iterator, Sequence
+from pathlib import Path
+from types import TracebackType
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+from shear_cell.errors import BagError, ShearCellError
+from shear_cell.recording import messages as M
+from shear_cell.recording import topics as T
+from shear_cell.recording.writer import SCENE_KEY, SEED_KEY
+from shear_cell.scenes.spec import Scene
+
+__all__ = ["BagReader", "decode"]
+
+Chunk = dict[str, Any]
+_NS = 1_000_000_000
+
+
+def _stamp_ns(sec: NDArray[Any], nanosec: NDArray[Any]) -> NDArray[np.int64]:
+    return sec.astype(np.int64) * _NS + nanosec.astype(np.int64)
+
+
+def _seconds(t_ns: NDArray[np.int64]) -> NDArray[np.float64]:
+    return t_ns / 1e9
+
+
+def _header_ns(msg: Any) -> int:
+    return int(msg.header.stamp.sec) * _NS + int(msg.header.stamp.nanosec)
+
+
+def _decode_joint_state(raws: Sequence[bytes], log_ns: NDArray[np.int64], topic: str) -> Chunk:
+    first = M.deserialize(raws[0], M.JOINT_STATE)
+    names = tuple(first.name)
+    counts = (len(first.position), len(first.velocity), len(first.effort))
+    layout = M.joint_state_layout(names, *counts, frame_id=first.header.frame_id)
+    rec, ok = layout.decode(raws)
+    n = len(raws)
+    t_ns = _stamp_ns(rec["sec"], rec["nanosec"])
+    cols = {}
+    for key, count in zip(("position", "velocity", "effort"), counts, strict=True):
+        cols[key] = np.ascontiguousarray(rec[key]).reshape(n, count) if count else np.zeros((n, 0))
+    for i in np.flatnonzero(~ok):
+        msg = M.deserialize(raws[i], M.JOINT_STATE)
+        if tuple(msg.name) != names or (len(msg.position), len(msg.velocity), len(msg.effort)) != counts:
+            raise BagError(f"{topic}: JointState message {i} of a chunk has names {list(msg.name)} and "
+                           f"sizes {(len(msg.position), len(msg.velocity), len(msg.effort))}; "
+                           f"expected {list(names)} and {counts} as in the first message")
+        t_ns[i] = _header_ns(msg)
+        for key in ("position", "velocity", "effort"):
+            if cols[key].shape[1]:
+                cols[key][i] = getattr(msg, key)
+    return {"t": _seconds(t_ns), "t_ns": t_ns, "log_t_ns": log_ns, "names": names, **cols}
+
+
+def _decode_stamped_vector(msgtype: str, parts: tuple[str, str]) -> Callable[..., Chunk]:
+    def decode(raws: Sequence[bytes], log_ns: NDArray[np.int64], topic: str) -> Chunk:
+        first = M.deserialize(raws[0], msgtype)
+        layout = M.stamped_vector_layout(msgtype, first.header.frame_id)
+        rec, ok = layout.decode(raws)
+        t_ns = _stamp_ns(rec["sec"], rec["nanosec"])
+        names = [f"{p}_{a}" for p in parts for a in "xyz"]
+        cols = {name: np.array(rec[name], dtype=np.float64) for name in names}
+        body = "twist" if msgtype == M.TWIST_STAMPED else "wrench"
+        for i in np.flatnonzero(~ok):
+            msg = M.deserialize(raws[i], msgtype)
+            t_ns[i] = _header_ns(msg)
+            for name in names:
+                part, axis = name.split("_")
+                cols[name][i] = getattr(getattr(getattr(msg, body), part), axis)
+        return {"t": _seconds(t_ns), "t_ns": t_ns, "log_t_ns": log_ns, "frame_id": first.header.frame_id, **cols}
+
+    return decode
+
+
+def _decode_clock(raws: Sequence[bytes], log_ns: NDArray[np.int64], topic: str) -> Chunk:
+    rec, ok = M.clock_layout().decode(raws)
+    t_ns = _stamp_ns(rec["sec"], rec["nanosec"])
+    for i in np.flatnonzero(~ok):
+        msg = M.deserialize(raws[i], M.CLOCK)
+        t_ns[i] = int(msg.clock.sec) * _NS + int(msg.clock.nanosec)
+    return {"t": _seconds(t_ns), "t_ns": t_ns, "log_t_ns": log_ns}
+
+
+def _decode_string(raws: Sequence[bytes], log_ns: NDArray[np.int64], topic: str) -> Chunk:
+    data = [M.deserialize(r, M.STRING).data for r in raws]
+    return {"t": _seconds(log_ns), "t_ns": log_ns, "log_t_ns": log_ns, "data": data}
+
+
+def _decode_multi_array(raws: Sequence[bytes], log_ns: NDArray[np.int64], topic: str) -> Chunk:
+    msgs = [M.deserialize(r, M.FLOAT64_MULTI_ARRAY) for r in raws]
+    return {
+        "t": _seconds(log_ns), "t_ns": log_ns, "log_t_ns": log_ns,
+        "data": [np.array(m.data, dtype=np.float64) for m in msgs],
+        "dims": [tuple((d.label, int(d.size), int(d.stride)) for d in m.layout.dim) for m in msgs],
+    }
+
+
+def _decode_generic(msgtype: str) -> Callable[..., Chunk]:
+    def decode(raws: Sequence[bytes], log_ns: NDArray[np.int64], topic: str) -> Chunk:
+        try:
+            msgs = [M.deserialize(r, msgtype) for r in raws]
+        except KeyError as err:
+            raise BagError(f"{topic}: message type {msgtype} is not in the ROS 2 Jazzy typestore") from err
+        has_header = bool(msgs) and hasattr(msgs[0], "header")
+        t_ns = np.array([_header_ns(m) for m in msgs], dtype=np.int64) if has_header else log_ns
+        return {"t": _seconds(t_ns), "t_ns": t_ns, "log_t_ns": log_ns, "messages": msgs}
+
+    return decode
+
+
+_DECODERS: dict[str, Callable[..., Chunk]] = {
+    M.JOINT_STATE: _decode_joint_state,
+    M.WRENCH_STAMPED: _decode_stamped_vector(M.WRENCH_STAMPED, ("force", "torque")),
+    M.TWIST_STAMPED: _decode_stamped_vector(M.TWIST_STAMPED, ("linear", "angular")),
+    M.CLOCK: _decode_clock,
+    M.STRING: _decode_string,
+    M.FLOAT64_MULTI_ARRAY: _decode_multi_array,
+}
+
+
+def decode(msgtype: str, raws: Sequence[bytes], log_ns: Sequence[int] | NDArray[np.int64],
+           topic: str = "?") -> Chunk:
+    """Decode CDR messages of one type into a chunk dict (see :meth:`BagReader.iter_chunks`)."""
+    log = np.asarray(log_ns, dtype=np.int64)
+    if not raws:
+        return _empty(msgtype)
+    return _DECODERS.get(msgtype, _decode_generic(msgtype))(raws, log, topic)
+
+
+def _empty(msgtype: str) -> Chunk:
+    e = np.empty(0, dtype=np.int64)
+    out: Chunk = {"t": np.empty(0), "t_ns": e, "log_t_ns": e.copy()}
+    if msgtype == M.JOINT_STATE:
+        out.update(names=(), position=np.zeros((0, 0)), velocity=np.zeros((0, 0)), effort=np.zeros((0, 0)))
+    return out
+
+
+class BagReader:
+    """Read a rosbag2 bag (MCAP or sqlite3) as chunks of arrays.
+
+    Parameters
+    ----------
+    path : str or Path
+        Bag directory (or a bare .mcap/.db3 file).
+
+    Examples
+    --------
+    >>> with BagReader("run1") as bag:  # doctest: +SKIP
+    ...     for chunk in bag.iter_chunks("/encoder/joint_states"):
+    ...         t, theta_d, phi = chunk["t"], chunk["position"][:, 0], chunk["position"][:, 1]
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        if not self.path.exists():
+            raise BagError(f"bag {str(self.path)!r} does not exist")
+        self._reader: Any = None
+        self._scene_loaded = False
+        self._scene: Scene | None = None
+        self._seed: int | None = None
+
+    def __enter__(self) -> BagReader:
+        self.open()
+        return self
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.close()
+
+    def open(self) -> None:
+        """Open the bag."""
+        from rosbags.rosbag2 import Reader, ReaderError
+
+        try:
+            self._reader = Reader(self.path)
+            self._reader.open()
+        except (ReaderError, FileNotFoundError, OSError) as err:
+            self._reader = None
+            raise BagError(f"{self.path}: cannot read bag: {err}") from err
+
+    def close(self) -> None:
+        """Close the bag."""
+        if self._reader is not None:
+            self._reader.close()
+            self._reader = None
+
+    def _open_reader(self) -> Any:
+        if self._reader is None:
+            raise BagError(f"{self.path}: bag is not open (use 'with BagReader(path) as bag:')")
+        return self._reader
+
+    @property
+    def topics(self) -> dict[str, str]:
+        """Topic name -> message type."""
+        return {name: info.msgtype for name, info in self._open_reader().topics.items()}
+
+    def message_count(self, topic: str) -> int:
+        """Number of messages on ``topic`` (0 if absent)."""
+        return sum(c.msgcount for c in self._open_reader().connections if c.topic == topic)
+
+    @property
+    def metadata(self) -> dict[str, Any]:
+        """Bag metadata: ``custom_data`` (dict of str), ``start_ns`` and
+        ``duration_ns`` (ns), ``message_count``, ``ros_distro``, ``storage``."""
+        reader = self._open_reader()
+        meta = getattr(reader.storage, "metadata", None)
+        custom = dict(getattr(meta, "custom", None) or {})
+        storage = "mcap" if any(self.path.glob("*.mcap")) or self.path.suffix == ".mcap" else "sqlite3"
+        return {
+            "custom_data": custom, "start_ns": int(reader.start_time) if reader.message_count else 0,
+            "duration_ns": int(reader.duration), "message_count": int(reader.message_count),
+            "ros_distro": reader.ros_distro, "storage": storage,
+        }
+
+    def _load_scene(self) -> None:
+        if self._scene_loaded:
+            return
+        from shear_cell.scenes import scene_from_yaml
+
+        custom = self.metadata["custom_data"]
+        text = custom.get(SCENE_KEY)
+        if text is None and T.SCENE in self.topics:
+            for chunk in self.iter_chunks(T.SCENE, chunk_size=1):
+                if chunk["data"]:
+                    text = chunk["data"][0]
+                break
+        if text is not None:
+            try:
+                self._scene, self._seed = scene_from_yaml(text)
+            except ShearCellError as err:
+                raise BagError(f"{self.path}: the recorded scene is invalid: {err}") from err
+        if self._seed is None and SEED_KEY in custom:
+            try:
+                self._seed = int(custom[SEED_KEY])
+            except ValueError:
+                self._seed = None
+        self._scene_loaded = True
+
+    @property
+    def scene(self) -> Scene | None:
+        """The recorded scene (metadata custom data, else /shear_cell/scene), or None."""
+        self._load_scene()
+        return self._scene
+
+    @property
+    def seed(self) -> int | None:
+        """The recorded seed, or None."""
+        self._load_scene()
+        return self._seed
+
+    def iter_chunks(self, topic: str, chunk_size: int = 100_000) -> Iterator[Chunk]:
+        """Stream one topic as dicts of arrays, ``chunk_size`` messages at a time.
+
+        Yields
+        ------
+        dict
+            ``t`` (s, header stamp; clock value for Clock; log time if the
+            type has no header), ``t_ns`` (the same in int ns), ``log_t_ns``,
+            plus by type: JointState: ``names`` (tuple), ``position``,
+            ``velocity``, ``effort`` (n, k) arrays; WrenchStamped:
+            ``force_x|y|z``, ``torque_x|y|z``; TwistStamped:
+            ``linear_x|y|z``, ``angular_x|y|z``; Float64MultiArray: ``data``
+            (list of arrays), ``dims``; String: ``data`` (list of str);
+            other types: ``messages`` (typestore objects).
+
+        Raises
+        ------
+        BagError
+            Unknown topic, or messages of a chunk that cannot share one array.
+        """
+        if chunk_size < 1:
+            from shear_cell.errors import ParameterError
+
+            raise ParameterError("chunk_size", chunk_size, "an integer >= 1")
+        reader = self._open_reader()
+        conns = [c for c in reader.connections if c.topic == topic]
+        if not conns:
+            raise BagError(f"{self.path}: no topic {topic} (topics: {', '.join(sorted(self.topics))})")
+        msgtype = conns[0].msgtype
+        raws: list[bytes] = []
+        logs: list[int] = []
+        for _conn, log_ns, raw in reader.messages(connections=conns):
+            raws.append(raw)
+            logs.append(log_ns)
+            if len(raws) >= chunk_size:
+                yield decode(msgtype, raws, logs, topic)
+                raws, logs = [], []
+        if raws:
+            yield decode(msgtype, raws, logs, topic)
+
+    def read_all(self, topic: str) -> Chunk:
+        """The whole topic in one chunk (for short bags and tests)."""
+        parts = list(self.iter_chunks(topic))
+        if not parts:
+            return _empty(self.topics.get(topic, ""))
+        return concat_chunks(parts)
+
+
+def concat_chunks(parts: Sequence[Chunk]) -> Chunk:
+    """Concatenate chunks of one topic (arrays concatenated, lists joined)."""
+    out: Chunk = {}
+    for key, first in parts[0].items():
+        if isinstance(first, np.ndarray):
+            out[key] = np.concatenate([p[key] for p in parts])
+        elif isinstance(first, list):
+            out[key] = [x for p in parts for x in p[key]]
+        else:
+            out[key] = first
+    return out

@@ -1,0 +1,290 @@
+"""Bag I/O: CDR batch codecs against the typestore, write/read round trips
+(MCAP and sqlite3), recorded scene and seed, QoS metadata, chunked streaming."""
+from __future__ import annotations
+
+import dataclasses
+from pathlib import Path
+
+import numpy as np
+import pytest
+from rosbags.rosbag2 import Reader, StoragePlugin, Writer
+from rosbags.rosbag2.metadata import parse_qos
+
+from shear_cell.errors import BagError
+from shear_cell.recording import SCENE_KEY, SEED_KEY, BagReader, BagWriter, concat_chunks
+from shear_cell.recording import messages as M
+from shear_cell.recording import topics as T
+from shear_cell.scenes import load_scene, scene_to_yaml
+
+STORAGES = ("mcap", "sqlite3")
+
+
+# --- codecs -----------------------------------------------------------------
+
+@pytest.mark.parametrize(("names", "sizes", "frame"), [
+    (("motor", "spring", "plate"), (3, 3, 3), ""),
+    (("tau_d", "tau_s"), (0, 0, 2), ""),
+    (("motor", "plate"), (2, 0, 0), ""),
+    (("a",), (1, 1, 0), "odd_frame"),
+    (("abcd", "e", "fghijk"), (3, 0, 3), "xy"),
+    ((), (0, 0, 0), ""),
+])
+def test_joint_state_batch_matches_typestore(names: tuple[str, ...], sizes: tuple[int, int, int],
+                                             frame: str) -> None:
+    rng = np.random.default_rng(0)
+    n = 7
+    t_ns = np.sort(rng.integers(0, 10**12, n))
+    vals = [rng.standard_normal((n, k)) if k else None for k in sizes]
+    batch = M.joint_state_cdr(t_ns, names, *vals, frame_id=frame)
+    for i in range(n):
+        row = [None if v is None else v[i] for v in vals]
+        assert batch[i] == M.serialize(M.joint_state(int(t_ns[i]), names, *row, frame_id=frame), M.JOINT_STATE)
+    chunk = _decode(M.JOINT_STATE, batch, t_ns)
+    assert chunk["names"] == names
+    assert np.array_equal(chunk["t_ns"], t_ns)
+    for key, v, k in zip(("position", "velocity", "effort"), vals, sizes, strict=True):
+        assert chunk[key].shape == (n, k)
+        if v is not None:
+            assert np.array_equal(chunk[key], v)
+
+
+def _decode(msgtype: str, raws: list[bytes], log_ns: np.ndarray) -> dict:
+    from shear_cell.recording.reader import decode
+
+    return decode(msgtype, raws, log_ns, "/test")
+
+
+def test_stamped_vectors_and_clock_match_typestore() -> None:
+    rng = np.random.default_rng(1)
+    t_ns = np.array([0, 999_999_999, 1_000_000_000, 123_456_789_012])
+    x, y, z = rng.standard_normal((3, 4))
+    tw = M.twist_stamped_cdr(t_ns, "motor", angular_x=x, angular_y=y, angular_z=z)
+    wr = M.wrench_stamped_cdr(t_ns, "plate", torque_z=z, force_x=x)
+    ck = M.clock_cdr(t_ns)
+    for i in range(4):
+        stamp = int(t_ns[i])
+        assert tw[i] == M.serialize(M.twist_stamped(stamp, "motor", angular_x=x[i], angular_y=y[i],
+                                                    angular_z=z[i]), M.TWIST_STAMPED)
+        assert wr[i] == M.serialize(M.wrench_stamped(stamp, "plate", torque_z=z[i], force_x=x[i]),
+                                    M.WRENCH_STAMPED)
+        assert ck[i] == M.serialize(M.clock_msg(stamp), M.CLOCK)
+    c = _decode(M.TWIST_STAMPED, tw, t_ns)
+    assert np.array_equal(c["angular_x"], x) and np.array_equal(c["angular_z"], z)
+    c = _decode(M.WRENCH_STAMPED, wr, t_ns)
+    assert np.array_equal(c["torque_z"], z) and np.array_equal(c["force_x"], x)
+    assert np.array_equal(_decode(M.CLOCK, ck, t_ns)["t_ns"], t_ns)
+
+
+def test_decoder_falls_back_for_other_layouts() -> None:
+    """Mixed frame ids and big-endian CDR (as another recorder may write) decode correctly."""
+    ts = M.typestore()
+    msgs = [M.joint_state(10 * i, ("motor", "plate"), [i, -i], frame_id="" if i % 3 else "f")
+            for i in range(9)]
+    raws = [bytes(ts.serialize_cdr(m, M.JOINT_STATE, little_endian=bool(i % 2))) for i, m in enumerate(msgs)]
+    chunk = _decode(M.JOINT_STATE, raws, np.arange(9))
+    assert np.array_equal(chunk["position"], np.array([[i, -i] for i in range(9)], dtype=float))
+    assert np.array_equal(chunk["t_ns"], 10 * np.arange(9))
+    bad = raws + [M.serialize(M.joint_state(5, ("other",), [1.0]), M.JOINT_STATE)]
+    with pytest.raises(BagError, match="names"):
+        _decode(M.JOINT_STATE, bad, np.arange(10))
+
+
+# --- topics and QoS -----------------------------------------------------------
+
+def test_qos_yaml_is_what_rosbag2_stores() -> None:
+    for name, spec in T.qos_profiles().items():
+        (parsed,) = parse_qos(T.offered_qos_yaml(name))
+        assert parsed == T.rosbags_qos(name)
+        assert parsed.depth == spec.depth
+        assert parsed.durability.name.lower() == spec.durability
+    assert T.topic(T.SCENE).qos == "latched"
+    assert T.qos("latched").durability == "transient_local"
+
+
+# --- write / read --------------------------------------------------------------
+
+def _synthetic(n: int, rng: np.random.Generator) -> dict[str, np.ndarray]:
+    t = np.arange(n) * 1e-3
+    return {"t": t, "pos": rng.standard_normal((n, 3)), "vel": rng.standard_normal((n, 3)),
+            "eff": rng.standard_normal((n, 3)), "enc": rng.standard_normal((n, 2)),
+            "fr": rng.standard_normal((n, 2))}
+
+
+def _write_synthetic(path: Path, storage: str, data: dict[str, np.ndarray], scene_text: str,
+                     metadata: bool = True) -> None:
+    t_ns = np.rint(data["t"] * 1e9).astype(np.int64)
+    meta = {SCENE_KEY: scene_text, SEED_KEY: "42"} if metadata else {}
+    with BagWriter(path, storage, metadata=meta) as bag:
+        for topic in (T.CLOCK, T.SCENE, T.GT_JOINTS, T.GT_FRICTION, T.ENCODER, T.MOTOR_COMMAND):
+            bag.add_contract_topic(topic)
+        bag.write(T.SCENE, 0, M.string_msg(scene_text))
+        half = len(t_ns) // 2
+        for sl in (slice(0, half), slice(half, None)):  # two writer chunks
+            s = t_ns[sl]
+            bag.write_many(T.CLOCK, s, M.clock_cdr(s))
+            bag.write_many(T.GT_JOINTS, s, M.joint_state_cdr(s, ("motor", "spring", "plate"),
+                                                             data["pos"][sl], data["vel"][sl], data["eff"][sl]))
+            bag.write_many(T.GT_FRICTION, s, M.joint_state_cdr(s, ("tau_d", "tau_s"), None, None, data["fr"][sl]))
+            bag.write_many(T.ENCODER, s, M.joint_state_cdr(s, ("motor", "plate"), data["enc"][sl]))
+        bag.write(T.MOTOR_COMMAND, 0, M.twist_stamped(0, "motor", angular_z=0.005))
+        bag.write(T.MOTOR_COMMAND, 5_000_000, M.twist_stamped(5_000_000, "motor", angular_z=0.01))
+
+
+@pytest.mark.parametrize("storage", STORAGES)
+def test_write_read_round_trip(tmp_path: Path, storage: str) -> None:
+    rng = np.random.default_rng(3)
+    data = _synthetic(2500, rng)
+    scene = load_scene("paper")
+    text = scene_to_yaml(scene, 42)
+    path = tmp_path / "bag"
+    _write_synthetic(path, storage, data, text)
+    assert (path / "metadata.yaml").is_file()
+    with BagReader(path) as bag:
+        assert bag.topics[T.GT_JOINTS] == "sensor_msgs/msg/JointState"
+        assert bag.topics == {name: T.topic(name).type for name in bag.topics}
+        assert bag.scene == scene and bag.seed == 42
+        assert bag.metadata["custom_data"][SCENE_KEY] == text
+        assert bag.metadata["storage"] == storage
+        assert bag.message_count(T.GT_JOINTS) == 2500
+        gt = bag.read_all(T.GT_JOINTS)
+        assert gt["names"] == ("motor", "spring", "plate")
+        assert np.array_equal(gt["position"], data["pos"])
+        assert np.array_equal(gt["velocity"], data["vel"])
+        assert np.array_equal(gt["effort"], data["eff"])
+        assert np.max(np.abs(gt["t"] - data["t"])) <= 0.5e-9  # ns stamps
+        fr = bag.read_all(T.GT_FRICTION)
+        assert np.array_equal(fr["effort"], data["fr"]) and fr["position"].shape == (2500, 0)
+        enc = bag.read_all(T.ENCODER)
+        assert np.array_equal(enc["position"], data["enc"])
+        assert np.array_equal(bag.read_all(T.CLOCK)["t_ns"], gt["t_ns"])
+        cmd = bag.read_all(T.MOTOR_COMMAND)
+        assert cmd["angular_z"].tolist() == [0.005, 0.01] and cmd["t"].tolist() == [0.0, 0.005]
+        assert bag.read_all(T.SCENE)["data"] == [text]
+        # QoS of the contract stored with each connection
+        reader = bag._reader
+        for conn in reader.connections:
+            assert conn.ext.offered_qos_profiles == [T.rosbags_qos(T.topic(conn.topic).qos)]
+
+
+@pytest.mark.parametrize("storage", STORAGES)
+def test_storages_give_identical_arrays(tmp_path: Path, storage: str) -> None:
+    data = _synthetic(1000, np.random.default_rng(9))
+    text = scene_to_yaml(load_scene("paper"), 42)
+    _write_synthetic(tmp_path / "a", "mcap", data, text)
+    _write_synthetic(tmp_path / "b", storage, data, text)
+    with BagReader(tmp_path / "a") as a, BagReader(tmp_path / "b") as b:
+        for topic in a.topics:
+            ca, cb = a.read_all(topic), b.read_all(topic)
+            assert ca.keys() == cb.keys()
+            for key in ca:
+                if isinstance(ca[key], np.ndarray):
+                    assert np.array_equal(ca[key], cb[key]), (topic, key)
+                else:
+                    assert ca[key] == cb[key]
+
+
+def test_scene_from_topic_when_no_metadata(tmp_path: Path) -> None:
+    scene = dataclasses.replace(load_scene("sliding"), description="from the topic")
+    _write_synthetic(tmp_path / "bag", "mcap", _synthetic(10, np.random.default_rng(0)),
+                     scene_to_yaml(scene, 7), metadata=False)
+    with BagReader(tmp_path / "bag") as bag:
+        assert bag.metadata["custom_data"] == {}
+        assert bag.scene == scene and bag.seed == 7
+
+
+@pytest.mark.parametrize("storage", STORAGES)
+def test_reads_bags_written_message_by_message(tmp_path: Path, storage: str) -> None:
+    """A bag as `ros2 bag record` writes it: plain rosbags Writer, typestore CDR, no custom data."""
+    ts = M.typestore()
+    path = tmp_path / "rec"
+    plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+    with Writer(path, version=9, storage_plugin=plugin) as w:
+        conn = w.add_connection(T.ENCODER, M.JOINT_STATE, typestore=ts)
+        wconn = w.add_connection("/torque/estimate", M.WRENCH_STAMPED, typestore=ts)
+        for i in range(50):
+            stamp = 10**9 + 1000 * i
+            w.write(conn, stamp + 7, ts.serialize_cdr(M.joint_state(stamp, ("motor", "plate"), [i, 2 * i]),
+                                                      M.JOINT_STATE))
+            w.write(wconn, stamp + 9, ts.serialize_cdr(M.wrench_stamped(stamp, "plate", torque_z=0.1 * i),
+                                                       M.WRENCH_STAMPED))
+    with BagReader(path) as bag:
+        assert bag.scene is None and bag.seed is None
+        enc = bag.read_all(T.ENCODER)
+        assert np.array_equal(enc["position"][:, 1], 2.0 * np.arange(50))
+        assert np.array_equal(enc["t_ns"], 10**9 + 1000 * np.arange(50))  # header stamps, not log time
+        assert np.array_equal(enc["log_t_ns"], 10**9 + 1000 * np.arange(50) + 7)
+        tq = bag.read_all("/torque/estimate")
+        assert np.allclose(tq["torque_z"], 0.1 * np.arange(50), rtol=0, atol=0)
+
+
+@pytest.mark.parametrize("chunk_size", [1, 7, 1000, 10**6])
+def test_iter_chunks_bounded_and_complete(tmp_path: Path, chunk_size: int) -> None:
+    data = _synthetic(1001, np.random.default_rng(5))
+    _write_synthetic(tmp_path / "bag", "mcap", data, scene_to_yaml(load_scene("paper"), 1))
+    with BagReader(tmp_path / "bag") as bag:
+        chunks = list(bag.iter_chunks(T.ENCODER, chunk_size=chunk_size))
+    assert all(len(c["t"]) <= chunk_size for c in chunks)
+    assert all(len(c["t"]) == chunk_size for c in chunks[:-1])
+    assert np.array_equal(concat_chunks(chunks)["position"], data["enc"])
+
+
+@pytest.mark.parametrize("storage", STORAGES)
+def test_writer_streams_to_disk(tmp_path: Path, storage: str) -> None:
+    """Memory flat in run length: written data reaches the file during the run,
+    not only at close (what is held in memory stays bounded)."""
+    path = tmp_path / "bag"
+    n, reps = 5000, 6
+    t0 = 0
+    with BagWriter(path, storage) as bag:
+        bag.add_contract_topic(T.GT_JOINTS)
+        written = 0
+        for _ in range(reps):
+            s = t0 + np.arange(n) * 1_000_000
+            t0 = int(s[-1]) + 1_000_000
+            cdrs = M.joint_state_cdr(s, ("motor", "spring", "plate"), np.ones((n, 3)), np.ones((n, 3)),
+                                     np.ones((n, 3)))
+            bag.write_many(T.GT_JOINTS, s, cdrs)
+            written += sum(len(c) for c in cdrs)
+        on_disk = sum(p.stat().st_size for p in path.iterdir())
+        assert on_disk > written - 4 * 2**20  # at most a few MiB pending in memory
+    with BagReader(path) as r:
+        assert r.message_count(T.GT_JOINTS) == n * reps
+
+
+def test_writer_refuses_to_overwrite_and_cleans_up(tmp_path: Path) -> None:
+    path = tmp_path / "bag"
+    path.mkdir()
+    with pytest.raises(BagError, match="refusing to overwrite"):
+        BagWriter(path)
+    other = tmp_path / "failed"
+    with pytest.raises(RuntimeError), BagWriter(other) as bag:
+        bag.add_contract_topic(T.CLOCK)
+        bag.write_many(T.CLOCK, [0], M.clock_cdr([0]))
+        raise RuntimeError("boom")
+    assert not other.exists()
+    with pytest.raises(BagError, match="not added"), BagWriter(tmp_path / "x") as bag:
+        bag.write_raw(T.CLOCK, 0, b"")
+
+
+def test_interrupted_writer_leaves_a_valid_bag(tmp_path: Path) -> None:
+    path = tmp_path / "bag"
+    with pytest.raises(KeyboardInterrupt), BagWriter(path) as bag:
+        bag.add_contract_topic(T.CLOCK)
+        bag.write_many(T.CLOCK, [0, 1], M.clock_cdr([0, 1]))
+        raise KeyboardInterrupt
+    with Reader(path) as r:
+        assert r.message_count == 2
+
+
+def test_reader_errors(tmp_path: Path) -> None:
+    with pytest.raises(BagError, match="does not exist"):
+        BagReader(tmp_path / "nope")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(BagError, match="cannot read"):
+        BagReader(tmp_path / "empty").open()
+    _write_synthetic(tmp_path / "bag", "mcap", _synthetic(3, np.random.default_rng(0)), "x: 1")
+    with BagReader(tmp_path / "bag") as bag:
+        with pytest.raises(BagError, match="no topic"):
+            next(bag.iter_chunks("/missing"))
+        with pytest.raises(BagError, match="recorded scene is invalid"):
+            _ = bag.scene
