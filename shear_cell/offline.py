@@ -155,9 +155,7 @@ def _write_sorted(bag: BagWriter, stamps: list[NDArray[np.int64]], cdrs: list[li
     k_all = np.concatenate([np.full(s.size, k, dtype=np.int64) for s, k in zip(stamps, order, strict=True)])
     flat = [c for cs in cdrs for c in cs]
     perm = np.lexsort((k_all, t_all))
-    names = [TOPIC_ORDER[k] for k in k_all[perm].tolist()]
-    times = t_all[perm].tolist()
-    bag.write_interleaved(zip(names, times, (flat[i] for i in perm.tolist()), strict=True))
+    bag.write_batch(TOPIC_ORDER, k_all[perm], t_all[perm], [flat[i] for i in perm.tolist()])
 
 
 def _check_inputs(duration: float, seed: int, chunk_duration: float, storage: str, out: Path) -> None:

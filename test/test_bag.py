@@ -288,3 +288,42 @@ def test_reader_errors(tmp_path: Path) -> None:
             next(bag.iter_chunks("/missing"))
         with pytest.raises(BagError, match="recorded scene is invalid"):
             _ = bag.scene
+
+
+@pytest.mark.parametrize("storage", STORAGES)
+def test_bulk_write_equals_message_by_message(tmp_path: Path, storage: str) -> None:
+    """write_batch's fast path produces what the rosbags Writer produces per message."""
+    import sqlite3
+
+    rng = np.random.default_rng(2)
+    n = 12_000  # several MCAP chunks of 1 MiB
+    names = [T.CLOCK, T.GT_JOINTS, T.ENCODER]
+    s = np.arange(n) * 1_000_000
+    cdrs = [M.clock_cdr(s), M.joint_state_cdr(s, ("motor", "spring", "plate"), *rng.standard_normal((3, n, 3))),
+            M.joint_state_cdr(s, ("motor", "plate"), rng.standard_normal((n, 2)))]
+    stamps = np.concatenate([s, s, s + 500_000])
+    index = np.repeat(np.arange(3), n)
+    flat = [c for cs in cdrs for c in cs]
+    perm = np.lexsort((index, stamps))
+    for name, bulk in (("bulk", True), ("slow", False)):
+        with BagWriter(tmp_path / name, storage) as bag:
+            for topic in names:
+                bag.add_contract_topic(topic)
+            for part in np.array_split(perm, 3):
+                bag.write_batch(names, index[part], stamps[part], [flat[i] for i in part], bulk=bulk)
+            assert bag.counts == {T.CLOCK: n, T.GT_JOINTS: n, T.ENCODER: n}
+    meta = [(tmp_path / name / "metadata.yaml").read_text() for name in ("bulk", "slow")]
+    assert meta[0].replace("bulk", "slow") == meta[1]
+    if storage == "mcap":
+        fast = (tmp_path / "bulk" / "bulk.mcap").read_bytes()
+        slow = (tmp_path / "slow" / "slow.mcap").read_bytes()
+        assert fast.replace(b"bulk.mcap", b"slow.mcap") == slow  # the file name is in the metadata record
+    else:
+        rows = []
+        for name in ("bulk", "slow"):
+            with sqlite3.connect(tmp_path / name / f"{name}.db3") as db:
+                rows.append(db.execute("SELECT id, topic_id, timestamp, data FROM messages ORDER BY id").fetchall())
+        assert rows[0] == rows[1] and len(rows[0]) == 3 * n
+    with BagReader(tmp_path / "bulk") as bag:
+        enc = bag.read_all(T.ENCODER)
+        assert np.array_equal(enc["t_ns"], s) and np.array_equal(enc["log_t_ns"], s + 500_000)

@@ -1,0 +1,84 @@
+"""Sweep: inputs, executors (process pool and a local Dask cluster), the
+power-law fit, and the paper's sqrt(I) law for the slip-duration peak."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from shear_cell.errors import ParameterError
+from shear_cell.sweep import (build_points, fit_power_law, open_executor, parse_vary, run_sweep,
+                              summarize, write_sweep)
+
+# Short runs at a reduced sample rate keep the sweep tests to tens of seconds.
+FAST = ("output.rate=200", "encoder.rate=200")
+
+
+def test_parse_vary_and_errors() -> None:
+    assert parse_vary("plate.inertia=0.01,0.02") == ("plate.inertia", [0.01, 0.02])
+    for bad in ("plate.inertia", "inertia=1", "plate.inertia=", "plate.inertia=a,b"):
+        with pytest.raises(ParameterError, match="--vary"):
+            parse_vary(bad)
+    with pytest.raises(ParameterError, match="plate.inertia"):
+        build_points("paper", "plate.inertia", [0.01, -1.0], [1], 10.0)
+    with pytest.raises(ParameterError, match="--duration"):
+        build_points("paper", "plate.inertia", [0.01], [1], 0.0)
+    with pytest.raises(ParameterError, match="--executor"):
+        with open_executor("mpi://x"):
+            pass
+
+
+def test_fit_power_law_recovers_exponent() -> None:
+    x = np.geomspace(1e-3, 1e-1, 6)
+    fit = fit_power_law(x, 2.5 * x ** 0.5)
+    assert fit["exponent"] == pytest.approx(0.5, abs=1e-12)
+    assert fit["prefactor"] == pytest.approx(2.5, rel=1e-12)
+    assert math.isnan(fit_power_law([1.0], [1.0])["exponent"])
+
+
+def _synthetic_row(point) -> dict:
+    # A runner with a known answer: mode = 3 sqrt(I), exponent 1.7 (pickled to workers).
+    return {"key": point.key, "value": point.value, "seed": point.seed,
+            **{k: math.nan for k in ("events.count", "events.duration.peak_mean", "events.duration.median",
+                                     "events.duration.mean", "events.size.peak_mode", "events.size.peak_mean",
+                                     "events.size.exponent", "torque.mean", "torque.std",
+                                     "torque.gamma_shape", "velocity.mean")},
+            "events.duration.peak_mode": 3.0 * math.sqrt(point.value) * (1 + 0.01 * point.seed),
+            "events.duration.exponent": 1.7}
+
+
+def test_local_pool_runs_every_point_in_order(tmp_path) -> None:
+    points = build_points("paper", "plate.inertia", [0.005, 0.01, 0.02], [1, 2], 10.0)
+    with open_executor("local", workers=2) as ex:
+        res = run_sweep(points, ex, runner=_synthetic_row)
+    assert [(r["value"], r["seed"]) for r in res.rows] == [(p.value, p.seed) for p in points]
+    assert res.fits["events.duration.peak_mode"]["exponent"] == pytest.approx(0.5, abs=1e-9)
+    paths = write_sweep(res, tmp_path)
+    assert all(p.exists() and p.stat().st_size > 0 for p in paths.values())
+
+
+def test_dask_cluster_gives_the_same_rows_as_the_process_pool() -> None:
+    distributed = pytest.importorskip("distributed")
+    points = build_points("paper", "plate.inertia", [0.005, 0.02], [3], 60.0, FAST)
+    with open_executor("local", workers=2) as ex:
+        local = run_sweep(points, ex)
+    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True,
+                                  dashboard_address=None) as cluster:
+        address = cluster.scheduler_address.replace("tcp://", "dask://")
+        with open_executor(address) as ex:
+            remote = run_sweep(points, ex)
+    assert remote.rows == local.rows  # same seeds -> same simulation -> same analysis
+    assert all(r["events.count"] > 0 for r in local.rows)
+
+
+def test_peak_mode_grows_as_sqrt_inertia() -> None:
+    """The paper's law: slip-duration peak mode ~ I^0.5 (here within 0.1)."""
+    inertias = [0.0025, 0.005, 0.01, 0.02, 0.04]
+    points = build_points("paper", "plate.inertia", inertias, [1], 600.0, FAST)
+    with open_executor("local", workers=2) as ex:
+        res = run_sweep(points, ex)
+    fit = res.fits["events.duration.peak_mode"]
+    assert fit["n"] == len(inertias)
+    assert fit["exponent"] == pytest.approx(0.5, abs=0.1), res.rows
+    summarize(res.key, res.rows)  # idempotent on its own rows
