@@ -17,7 +17,7 @@ acf_max_lag: 5.0         # largest autocorrelation lag (rad)
 acf_min_lag: 0.0         # smallest lag of the exponential fit (rad)
 acf_min_acf: 0.2         # the fit stops where C drops below this
 welch_nperseg: 32768     # Welch segment (grid points): 32.8 rad at 1 mrad
-spectrum_k_max: null     # largest wavenumber fitted (1/rad); null = Nyquist/5
+spectrum_k_max: null     # largest wavenumber fitted (1/rad); null = min(Nyquist/5, estimator bandwidth)
 friction_bins: 60        # log-spaced velocity bins from the threshold to friction_v_max
 friction_v_max: 10.0     # rad/s
 friction_min_count: 50   # samples per velocity bin, at least

@@ -327,3 +327,54 @@ def test_bulk_write_equals_message_by_message(tmp_path: Path, storage: str) -> N
     with BagReader(tmp_path / "bulk") as bag:
         enc = bag.read_all(T.ENCODER)
         assert np.array_equal(enc["t_ns"], s) and np.array_equal(enc["log_t_ns"], s + 500_000)
+
+
+def test_msg_docs_readme_documents_every_topic() -> None:
+    text = (Path(__file__).resolve().parents[1] / "msg_docs" / "README.md").read_text()
+    for name, spec in T.topics().items():
+        head = f"### `{name}`"
+        assert head in text, f"add a section {head} to msg_docs/README.md"
+        section = text.split(head, 1)[1].split("\n### ", 1)[0]
+        assert f"`{spec.type}`" in section and f"`{spec.qos}`" in section
+        for field in spec.fields:
+            assert f"`{field}`" in section, (name, field)
+
+
+def test_header_topic_time_is_its_stamp() -> None:
+    ts = M.typestore()
+    hdr = ts.types["std_msgs/msg/Header"]
+    raws = [M.serialize(hdr(stamp=M._stamp(5 + i), frame_id="motor"), "std_msgs/msg/Header") for i in range(3)]
+    chunk = _decode("std_msgs/msg/Header", raws, np.array([100, 200, 300]))
+    assert chunk["t_ns"].tolist() == [5, 6, 7] and chunk["messages"][0].frame_id == "motor"
+
+
+def test_decodes_what_rclpy_serializes() -> None:
+    """CDR from the real rmw (padding bytes not zeroed, trailing padding) decodes on the fast path."""
+    serialization = pytest.importorskip("rclpy.serialization")
+    sensor_msgs = pytest.importorskip("sensor_msgs.msg")
+    geometry_msgs = pytest.importorskip("geometry_msgs.msg")
+    rosgraph_msgs = pytest.importorskip("rosgraph_msgs.msg")
+    raws_js, raws_w, raws_c = [], [], []
+    for i in range(20):
+        js = sensor_msgs.JointState()
+        js.header.stamp.sec, js.header.stamp.nanosec = i, 1000 * i
+        js.name = ["motor", "plate"]
+        js.position = [0.5 * i, -0.25 * i]
+        raws_js.append(serialization.serialize_message(js))
+        w = geometry_msgs.WrenchStamped()
+        w.header.stamp.sec, w.header.frame_id = i, "plate"
+        w.wrench.torque.z, w.wrench.force.x = 0.1 * i, 0.2 * i
+        raws_w.append(serialization.serialize_message(w))
+        c = rosgraph_msgs.Clock()
+        c.clock.sec, c.clock.nanosec = i, 7
+        raws_c.append(serialization.serialize_message(c))
+    layout = M.joint_state_layout(("motor", "plate"), 2, 0, 0)
+    _, ok = layout.decode(raws_js)
+    assert ok.all()  # the fast path applies
+    chunk = _decode(M.JOINT_STATE, raws_js, np.zeros(20))
+    assert np.array_equal(chunk["position"], np.column_stack((0.5 * np.arange(20), -0.25 * np.arange(20))))
+    assert np.array_equal(chunk["t_ns"], np.arange(20) * (10**9 + 1000))
+    assert M.stamped_vector_layout(M.WRENCH_STAMPED, "plate").decode(raws_w)[1].all()
+    chunk = _decode(M.WRENCH_STAMPED, raws_w, np.zeros(20))
+    assert np.array_equal(chunk["torque_z"], 0.1 * np.arange(20)) and np.array_equal(chunk["force_x"], 0.2 * np.arange(20))
+    assert np.array_equal(_decode(M.CLOCK, raws_c, np.zeros(20))["t_ns"], np.arange(20) * 10**9 + 7)

@@ -203,3 +203,20 @@ def test_real_simulator_is_reproducible(tmp_path: Path) -> None:
     gt = da[T.GT_JOINTS]
     assert np.all(gt["velocity"][:, 2] >= 0)
     assert np.allclose(gt["position"][:, 0] - gt["position"][:, 2], gt["position"][:, 1], atol=1e-9)
+
+
+def test_progress_bar_draws_only_when_enabled() -> None:
+    import io
+
+    from shear_cell.progress import Progress
+
+    stream = io.StringIO()
+    with Progress(20.0, "simulate", unit="s", stream=stream, enabled=True, min_interval=0.0) as bar:
+        bar.update(5.0)
+        bar.update(20.0)
+    text = stream.getvalue()
+    assert " 25.0% 5/20 s" in text and "100.0% 20/20 s" in text and text.endswith("\n")
+    quiet = io.StringIO()  # not a terminal: off by default
+    with Progress(20.0, stream=quiet) as bar:
+        bar.update(10.0)
+    assert quiet.getvalue() == ""

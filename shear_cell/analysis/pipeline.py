@@ -60,6 +60,19 @@ def auto_velocity_threshold(resolution: float, rate: float, window: int, polyord
     return max(white, step, 1e-9)
 
 
+def estimator_wavenumber_limit(rate: float, window: int, polyorder: int, v: np.ndarray) -> float:
+    """Largest angle wavenumber (rad^-1) the torque estimate resolves: 0.3 * 2 pi f_c / v_90.
+
+    f_c ~ rate (polyorder + 1) / (3.2 window - 4.6) is the -3 dB frequency of
+    the SG smoother (Schafer, IEEE Signal Proc. Mag. 28, 111 (2011)); at
+    plate velocity v a time frequency f maps to the wavenumber 2 pi f / v.
+    v_90 is the 90th percentile of the grid velocities.
+    """
+    f_c = rate * (polyorder + 1) / (3.2 * window - 4.6)
+    v90 = float(np.percentile(v, 90)) if v.size else 0.0
+    return 0.3 * 2 * np.pi * f_c / v90 if v90 > 0 else float("inf")
+
+
 @dataclass(frozen=True)
 class EventStatistics:
     """Distributions of one event quantity (durations in s or sizes in rad)."""
@@ -376,8 +389,11 @@ def _finalize(acc: _Accumulator, kappa: float, inertia: float, rate: float, thr:
     if fr is not None and gtau.size:
         tau_s = gtau - fr.tau_d(gv)
         try:
-            sp = fit_ou_spectrum(angle_spectrum(tau_s, step=step, nperseg=opts.welch_nperseg),
-                                 k_max=opts.spectrum_k_max)
+            spec = angle_spectrum(tau_s, step=step, nperseg=opts.welch_nperseg)
+            k_max = opts.spectrum_k_max
+            if k_max is None:
+                k_max = min(spec.k[-1] / 5, estimator_wavenumber_limit(rate, opts.window, opts.polyorder, gv))
+            sp = fit_ou_spectrum(spec, k_max=k_max)
         except AnalysisError as err:
             notes.append(f"spectrum: {err}")
 

@@ -16,6 +16,7 @@ every layout against the typestore's own serializer byte for byte.
 from __future__ import annotations
 
 import functools
+import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -89,8 +90,25 @@ def serialize(msg: Any, msgtype: str) -> bytes:
 
 
 def deserialize(raw: bytes | memoryview, msgtype: str) -> Any:
-    """One message from CDR bytes (typestore)."""
-    return typestore().deserialize_cdr(raw, msgtype)
+    """One message from CDR bytes (typestore), tolerating trailing padding.
+
+    ``typestore().deserialize_cdr`` rejects more than 3 bytes after the
+    message; buffers serialized by rmw_fastrtps (e.g. rclpy's
+    ``serialize_message``) can carry more, so the typestore's own
+    deserializer is called directly and trailing bytes are ignored.
+    """
+    from rosbags.serde import SerdeError
+
+    if len(raw) < 4 or bytes(raw[:2]) not in {b"\x00\x00", b"\x00\x01"}:
+        raise SerdeError(f"Invalid or unsupported CDR encapsulation for {msgtype!r}.")
+    ts = typestore()
+    msgdef = ts.get_msgdef(msgtype)
+    func = msgdef.deserialize_cdr_le if raw[1] else msgdef.deserialize_cdr_be
+    try:
+        message, _pos = func(memoryview(raw)[4:], 0, msgdef.cls, ts)
+    except (struct.error, UnicodeDecodeError, ValueError, IndexError) as exc:
+        raise SerdeError(f"Could not deserialize {msgtype!r}: {exc}") from exc
+    return message
 
 
 # --- single-message builders ------------------------------------------------
@@ -186,12 +204,22 @@ class CdrLayout:
 
     def decode(self, raws: Sequence[bytes | memoryview]) -> tuple[NDArray[Any], NDArray[np.bool_]]:
         """Parse messages of this layout; returns (records, ok) where ``ok``
-        flags the messages that really have this layout (others: garbage rows)."""
+        flags the messages that really have this layout (others: garbage rows).
+
+        Trailing bytes after a complete message are ignored (rmw_fastrtps
+        pads serialized messages; ``ros2 bag record`` stores the padding).
+        The constant bytes (string lengths and contents, sequence counts)
+        fix the structure, so a message whose prefix matches them has
+        exactly this layout.
+        """
         n = len(raws)
         size = self.size
         lengths = np.fromiter((len(r) for r in raws), dtype=np.int64, count=n)
-        ok = lengths == size
-        buf = b"".join(r if l == size else self.template for r, l in zip(raws, lengths, strict=True))
+        ok = lengths >= size
+        buf = b"".join(
+            (r if l == size else bytes(r[:size])) if l >= size else self.template
+            for r, l in zip(raws, lengths.tolist(), strict=True)
+        )
         u8 = np.frombuffer(buf, dtype=np.uint8).reshape(n, size)
         tmpl = np.frombuffer(self.template, dtype=np.uint8)
         ok &= (u8[:, self.const_mask] == tmpl[self.const_mask]).all(axis=1)

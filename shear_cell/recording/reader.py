@@ -8,7 +8,8 @@ numpy batch codec of :mod:`shear_cell.recording.messages`, anything else
 (other layouts, big-endian CDR, other types) through the rosbags typestore.
 
 Time ``t`` of a sample is its header stamp (s) where the type has one,
-the ``clock`` field for rosgraph_msgs/Clock, the log time otherwise.
+the ``clock`` field for rosgraph_msgs/Clock, the stamp of a bare
+std_msgs/Header, the log time otherwise.
 """
 from __future__ import annotations
 
@@ -117,8 +118,12 @@ def _decode_generic(msgtype: str) -> Callable[..., Chunk]:
             msgs = [M.deserialize(r, msgtype) for r in raws]
         except KeyError as err:
             raise BagError(f"{topic}: message type {msgtype} is not in the ROS 2 Jazzy typestore") from err
-        has_header = bool(msgs) and hasattr(msgs[0], "header")
-        t_ns = np.array([_header_ns(m) for m in msgs], dtype=np.int64) if has_header else log_ns
+        if msgs and hasattr(msgs[0], "header"):
+            t_ns = np.array([_header_ns(m) for m in msgs], dtype=np.int64)
+        elif msgtype == "std_msgs/msg/Header":
+            t_ns = np.array([int(m.stamp.sec) * _NS + int(m.stamp.nanosec) for m in msgs], dtype=np.int64)
+        else:
+            t_ns = log_ns
         return {"t": _seconds(t_ns), "t_ns": t_ns, "log_t_ns": log_ns, "messages": msgs}
 
     return decode
