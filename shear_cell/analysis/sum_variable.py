@@ -41,7 +41,13 @@ def kotz_shape(r1: float, rho: float, M: int | np.ndarray) -> np.ndarray | float
     Ma = np.asarray(M, dtype=float)
     if np.any(Ma < 1):
         raise ParameterError("sum_variable.M", M, "integers >= 1")
-    denom = Ma + 2 * rho / (1 - rho) * (Ma - (1 - rho ** Ma) / (1 - rho))
+    if rho == 0:
+        denom = Ma.copy()
+    else:
+        # M - (1 - rho^M)/(1 - rho) = sum_{k<M} (1 - rho^k), summed with expm1 so rho -> 1 stays accurate
+        lr = np.log(rho)
+        inner = np.array([-np.expm1(np.arange(int(m)) * lr).sum() for m in Ma.ravel()]).reshape(Ma.shape)
+        denom = Ma + 2 * rho / (-np.expm1(lr)) * inner
     out = r1 * Ma ** 2 / denom
     return out if out.ndim else float(out)
 

@@ -1,0 +1,51 @@
+"""An OU series in angle (exact AR(1) update) -> phi_c, D, a; streaming autocovariance."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.signal import lfilter
+
+from shear_cell.analysis.autocorrelation import StreamingAutocovariance, autocorrelation, fit_exponential_decay
+from shear_cell.analysis.spectrum import angle_spectrum, fit_ou_spectrum, ou_spectrum
+
+D, A, H = 4e-4, 2.0, 1e-3
+
+
+def _ou(n: int, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    rho = np.exp(-A * H)
+    e = rng.standard_normal(n) * np.sqrt(D / A * (1 - rho**2))
+    e[0] = rng.standard_normal() * np.sqrt(D / A)
+    return lfilter([1.0], [1.0, -rho], e)
+
+
+@pytest.fixture(scope="module")
+def ou() -> np.ndarray:
+    return _ou(3_000_000, 21)   # 3000 rad = 6000 correlation angles
+
+
+def test_phi_c_from_autocorrelation(ou: np.ndarray) -> None:
+    c = autocorrelation(ou, max_lag=2000)
+    fit = fit_exponential_decay(np.arange(2001) * H, c)
+    assert fit.phi_c == pytest.approx(1 / A, rel=0.03)
+    assert fit.amplitude == pytest.approx(1.0, abs=0.03)
+
+
+def test_D_and_a_from_spectrum(ou: np.ndarray) -> None:
+    spec = angle_spectrum(ou, step=H, nperseg=1 << 15)
+    # the Welch estimate follows the convention S(k) = 2D/(a^2+k^2), var = D/a
+    assert np.trapezoid(spec.S, spec.k) / np.pi == pytest.approx(np.var(ou), rel=0.05)
+    fit = fit_ou_spectrum(spec, k_max=200.0)
+    assert fit.D == pytest.approx(D, rel=0.03)
+    assert fit.a == pytest.approx(A, rel=0.03)
+    assert ou_spectrum(np.array([0.0]), fit.D, fit.a)[0] == pytest.approx(2 * fit.D / fit.a**2)
+
+
+@pytest.mark.parametrize("chunk", [1, 97, 5000])
+def test_streaming_autocovariance_equals_batch(chunk: int) -> None:
+    x = _ou(6000, 3) + 0.3
+    ref = autocorrelation(x, max_lag=400)
+    s = StreamingAutocovariance(400)
+    for i in range(0, x.size, chunk):
+        s.push(x[i:i + chunk])
+    np.testing.assert_allclose(s.correlation(), ref, atol=1e-10)
