@@ -34,7 +34,8 @@ def test_phi_c_from_autocorrelation(ou: np.ndarray) -> None:
 def test_D_and_a_from_spectrum(ou: np.ndarray) -> None:
     spec = angle_spectrum(ou, step=H, nperseg=1 << 15)
     # the Welch estimate follows the convention S(k) = 2D/(a^2+k^2), var = D/a
-    assert np.trapezoid(spec.S, spec.k) / np.pi == pytest.approx(np.var(ou), rel=0.05)
+    low = spec.S[0] * spec.k[0]          # the band 0 <= k < k[0] (k = 0 is not returned)
+    assert (np.trapezoid(spec.S, spec.k) + low) / np.pi == pytest.approx(np.var(ou), rel=0.03)
     fit = fit_ou_spectrum(spec, k_max=200.0)
     assert fit.D == pytest.approx(D, rel=0.03)
     assert fit.a == pytest.approx(A, rel=0.03)

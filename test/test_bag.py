@@ -378,3 +378,81 @@ def test_decodes_what_rclpy_serializes() -> None:
     chunk = _decode(M.WRENCH_STAMPED, raws_w, np.zeros(20))
     assert np.array_equal(chunk["torque_z"], 0.1 * np.arange(20)) and np.array_equal(chunk["force_x"], 0.2 * np.arange(20))
     assert np.array_equal(_decode(M.CLOCK, raws_c, np.zeros(20))["t_ns"], np.arange(20) * 10**9 + 7)
+
+
+def _read_both(path: Path, topic: str, chunk_size: int = 333) -> tuple[list[dict], list[dict]]:
+    with BagReader(path) as bag:
+        fast = list(bag.iter_chunks(topic, chunk_size, fast=True))
+        slow = list(bag.iter_chunks(topic, chunk_size, fast=False))
+    return fast, slow
+
+
+def _equal_chunks(a: list[dict], b: list[dict]) -> bool:
+    if len(a) != len(b):
+        return False
+    for x, y in zip(a, b, strict=True):
+        for key in x:
+            same = np.array_equal(x[key], y[key]) if isinstance(x[key], np.ndarray) else x[key] == y[key]
+            if not same:
+                return False
+    return True
+
+
+@pytest.mark.parametrize("compression", ["none", "storage", "file"])
+def test_mcap_index_path_equals_rosbags_reader(tmp_path: Path, compression: str) -> None:
+    from rosbags.rosbag2 import CompressionFormat, CompressionMode
+
+    from shear_cell.recording import mcap_index
+
+    ts = M.typestore()
+    path = tmp_path / "bag"
+    rng = np.random.default_rng(4)
+    w = Writer(path, version=9, storage_plugin=StoragePlugin.MCAP)
+    if compression != "none":
+        w.set_compression(CompressionMode[compression.upper()], CompressionFormat.ZSTD)
+    with w:
+        enc = w.add_connection(T.ENCODER, M.JOINT_STATE, typestore=ts)
+        clk = w.add_connection(T.CLOCK, M.CLOCK, typestore=ts)
+        s = np.arange(20_000) * 1_000_000
+        jitter = rng.integers(-400_000, 400_000, s.size)  # log times out of order within chunks
+        for i, (stamp, data) in enumerate(zip(s.tolist(), M.joint_state_cdr(s, ("motor", "plate"),
+                                                                            rng.standard_normal((s.size, 2))),
+                                              strict=True)):
+            w.write(enc, stamp + int(jitter[i]), data)
+            w.write(clk, stamp, M.clock_cdr([stamp])[0])
+    with Reader(path) as r:
+        applies = mcap_index.topic_messages(r, T.ENCODER) is not None
+        if compression != "file":
+            chunks = r.storage.storages[0].chunks
+            assert len(chunks) > 1 and {c.compression for c in chunks} == {"zstd" if compression == "storage" else ""}
+    assert applies == (compression != "file")
+    fast, slow = _read_both(path, T.ENCODER)
+    assert _equal_chunks(fast, slow) and sum(len(c["t"]) for c in fast) == 20_000
+
+
+def test_mcap_index_path_on_offline_bag_and_bare_file(tmp_path: Path) -> None:
+    data = _synthetic(3000, np.random.default_rng(8))
+    _write_synthetic(tmp_path / "bag", "mcap", data, scene_to_yaml(load_scene("paper"), 1))
+    for target in (tmp_path / "bag", tmp_path / "bag" / "bag.mcap"):
+        for topic in (T.ENCODER, T.GT_JOINTS, T.MOTOR_COMMAND, T.SCENE):
+            fast, slow = _read_both(target, topic)
+            assert _equal_chunks(fast, slow), (target, topic)
+
+
+def test_mcap_index_declines_overlapping_chunks(tmp_path: Path) -> None:
+    from shear_cell.recording import mcap_index
+
+    ts = M.typestore()
+    path = tmp_path / "bag"
+    n = 9000  # > 1 MiB: several chunks
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        a = w.add_connection(T.GT_JOINTS, M.JOINT_STATE, typestore=ts)
+        s = np.arange(n) * 1000
+        cdrs = M.joint_state_cdr(s, ("motor", "spring", "plate"), *np.ones((3, n, 3)))
+        for stamp, data in zip(s[::-1].tolist(), cdrs, strict=True):  # time runs backwards
+            w.write(a, stamp, data)
+    with Reader(path) as r:
+        assert len(r.storage.storages[0].chunks) > 1
+        assert mcap_index.topic_messages(r, T.GT_JOINTS) is None
+    fast, slow = _read_both(path, T.GT_JOINTS)
+    assert _equal_chunks(fast, slow)

@@ -38,6 +38,7 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 from typing import Any
 
+from shear_cell.errors import ShearCellError
 from shear_cell.nodes.contract import (COMMON_PARAMS, NODE_NAMES, PROGRESS_TOPIC, READY_NS, Param,
                                        config_dir, contract_path, expected_peers, help_text,
                                        load_contract, ns_to_s, raw_stamp_ns, s_to_ns, stamp_to_ns,
@@ -330,11 +331,14 @@ def run(node_cls: type[ShearCellNode], argv: Sequence[str] | None = None) -> int
         node = node_cls()
         executor = make_executor()
         executor.add_node(node)
-        executor.spin()
+        # EventsExecutor.spin() does not return when rclpy's SIGINT/SIGTERM handler shuts the
+        # context down (rclpy 7.1.6, measured); spin_once in a loop does, at full speed.
+        while node.context.ok():
+            executor.spin_once(timeout_sec=0.1)
         code = getattr(node, "exit_code", 0)
     except (KeyboardInterrupt, ExternalShutdownException):
         code = getattr(node, "exit_code", 0) if node is not None else 0
-    except ValueError as err:  # bad parameters at start-up
+    except (ValueError, ShearCellError) as err:  # bad parameters, scene or bag path at start-up
         print(f"{node_cls.NAME}: error: {err}", file=sys.stderr)
         code = 2
     finally:

@@ -222,7 +222,7 @@ class PlateSim(ShearCellNode):
             return
         self.get_logger().info(f"graph idle; exiting at t = {self.sim.t} s")
         self.exit_code = 0
-        self.context.try_shutdown() if hasattr(self.context, "try_shutdown") else self.context.shutdown()
+        self.context.try_shutdown()
 
     def diagnostic_values(self) -> dict[str, Any]:
         wall = time.monotonic() - self._wall_start if self.started else 0.0

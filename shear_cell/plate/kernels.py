@@ -40,7 +40,13 @@ Schemes (``SCHEMES``):
   shifts the ABBM exponent), the remaining linear ODE
   ``gamma phi' = kappa (theta_D - phi) - tau0 - tau_s`` is solved exactly
   (exponential integrator, exact for any ``dt kappa/gamma``); stops are
-  located like above on ``v = (kappa s - tau0 - tau_s(phi)) / gamma``.
+  located on ``v = (kappa s - tau0 - tau_s(phi)) / gamma``, by
+  :data:`OD_BISECT` bisections of the step (the rough landscape makes
+  regula falsi useless there): the plate stops at the last bisection point
+  with v >= 0 (within dt/4096 of the stop), where it immediately
+  re-detaches if the spring already exceeds the threshold. If no point of
+  the step has v >= 0 the plate stays stuck for the step (a barrier right
+  ahead). The ABBM velocity statistics are reproduced (test_limits).
 """
 from __future__ import annotations
 
@@ -65,6 +71,7 @@ N_OUT = 9
 
 V_TOL = 1e-13  # rad/s, |v| at a located stop
 MAX_ROOT_IT = 200
+OD_BISECT = 12  # overdamped: bisections locating a stop (resolution dt / 4096)
 
 
 @njit(cache=True)
@@ -169,8 +176,9 @@ def _locate_stop(scheme, h, t, s, phi, v, kseg, tk, wk, sk, law, fp, inertia, ka
     hi = h
     ghi = v_end
     side = 0
-    for it in range(MAX_ROOT_IT):
-        if it % 4 == 3:
+    n_it = OD_BISECT if scheme == OVERDAMPED else MAX_ROOT_IT
+    for it in range(n_it):
+        if it % 4 == 3 or scheme == OVERDAMPED:
             x = 0.5 * (lo + hi)
         else:
             x = (lo * ghi - hi * glo) / (ghi - glo)

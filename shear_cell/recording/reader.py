@@ -22,6 +22,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from shear_cell.errors import BagError, ShearCellError
+from shear_cell.recording import mcap_index
 from shear_cell.recording import messages as M
 from shear_cell.recording import topics as T
 from shear_cell.recording.writer import SCENE_KEY, SEED_KEY
@@ -269,7 +270,7 @@ class BagReader:
         self._load_scene()
         return self._seed
 
-    def iter_chunks(self, topic: str, chunk_size: int = 100_000) -> Iterator[Chunk]:
+    def iter_chunks(self, topic: str, chunk_size: int = 100_000, *, fast: bool = True) -> Iterator[Chunk]:
         """Stream one topic as dicts of arrays, ``chunk_size`` messages at a time.
 
         Yields
@@ -288,6 +289,13 @@ class BagReader:
         ------
         BagError
             Unknown topic, or messages of a chunk that cannot share one array.
+
+        Notes
+        -----
+        For MCAP files the messages of ``topic`` are located through the
+        chunks' message indices (:mod:`shear_cell.recording.mcap_index`)
+        instead of scanning every record; ``fast=False`` forces the rosbags
+        reader (same messages, same order).
         """
         if chunk_size < 1:
             from shear_cell.errors import ParameterError
@@ -298,6 +306,11 @@ class BagReader:
         if not conns:
             raise BagError(f"{self.path}: no topic {topic} (topics: {', '.join(sorted(self.topics))})")
         msgtype = conns[0].msgtype
+        if fast and len({c.msgtype for c in conns}) == 1:
+            blocks = mcap_index.topic_messages(reader, topic)
+            if blocks is not None:
+                yield from self._chunks_from_blocks(blocks, msgtype, topic, chunk_size)
+                return
         raws: list[bytes] = []
         logs: list[int] = []
         for _conn, log_ns, raw in reader.messages(connections=conns):
@@ -308,6 +321,26 @@ class BagReader:
                 raws, logs = [], []
         if raws:
             yield decode(msgtype, raws, logs, topic)
+
+    def _chunks_from_blocks(self, blocks: Iterator[tuple[NDArray[np.int64], list[bytes]]], msgtype: str,
+                            topic: str, chunk_size: int) -> Iterator[Chunk]:
+        raws: list[bytes] = []
+        logs: list[NDArray[np.int64]] = []
+        pending = 0
+        try:
+            for log_ns, block in blocks:
+                raws.extend(block)
+                logs.append(log_ns)
+                pending += len(block)
+                while pending >= chunk_size:
+                    log_all = np.concatenate(logs)
+                    yield decode(msgtype, raws[:chunk_size], log_all[:chunk_size], topic)
+                    raws, logs = raws[chunk_size:], [log_all[chunk_size:]]
+                    pending -= chunk_size
+        except ValueError as err:
+            raise BagError(f"{self.path}: {topic}: {err}") from err
+        if pending:
+            yield decode(msgtype, raws, np.concatenate(logs), topic)
 
     def read_all(self, topic: str) -> Chunk:
         """The whole topic in one chunk (for short bags and tests)."""

@@ -1,0 +1,138 @@
+"""End-to-end analysis on synthetic encoder arrays with known friction law, landscape and events."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+from scipy.signal import lfilter
+
+from shear_cell.analysis.friction_fit import log_friction
+from shear_cell.analysis.options import AnalysisOptions, options_from_mapping
+from shear_cell.analysis.pipeline import analyze_arrays, auto_velocity_threshold, write_results_json
+from shear_cell.errors import ParameterError
+from shear_cell.statistics import detect_slip_events
+
+KAPPA, INERTIA, RATE, Q = 0.99, 0.05, 1000.0, 3e-5
+TAU0, GAMMA, OMEGA0, D, A = 0.2, 0.5, 0.01, 4e-6, 2.0
+
+REQUIRED_KEYS = ("torque.mean", "torque.std", "torque.skewness", "torque.gamma_shape",
+                 "torque.at_detachment.gamma_shape", "torque.at_stationary.gamma_shape", "autocorrelation.phi_c",
+                 "sum_variable.M", "sum_variable.ks_to_M1", "sum_variable.kotz_r", "sum_variable.rho",
+                 "friction.tau0", "friction.gamma", "friction.omega0", "stochastic_torque.D", "stochastic_torque.a",
+                 "events.count", "events.velocity_threshold", "events.duration.exponent",
+                 "events.duration.peak_mode", "events.duration.peak_mean", "events.size.exponent", "velocity.mean")
+
+
+def _synthetic(seed: int = 0, n_ev: int = 120):
+    """Half-sine slips separated by sticks; theta_D chosen so that
+    kappa (theta_D - phi) - I phi'' = tau_d(phi') + tau_s(phi) exactly (OU landscape, weak)."""
+    rng = np.random.default_rng(seed)
+    dt = 1 / RATE
+    v_parts, acc_parts = [], []
+    for _ in range(n_ev):
+        ns = int(rng.integers(200, 1500))
+        v_parts += [np.zeros(ns)]
+        acc_parts += [np.zeros(ns)]
+        nd = int(rng.integers(400, 2500))
+        T, amp = nd * dt, rng.uniform(0.01, 0.06)
+        s = np.arange(1, nd) * dt
+        v_parts += [amp * np.sin(np.pi * s / T)]
+        acc_parts += [amp * np.pi / T * np.cos(np.pi * s / T)]
+    v_parts += [np.zeros(500)]
+    acc_parts += [np.zeros(500)]
+    v = np.concatenate(v_parts)
+    acc = np.concatenate(acc_parts)
+    t = np.arange(v.size) * dt
+    phi = np.concatenate([[0.0], np.cumsum((v[1:] + v[:-1]) / 2 * dt)])
+    h = 1e-4
+    rho = np.exp(-A * h)
+    n_grid = int(phi[-1] / h) + 3
+    e = rng.standard_normal(n_grid) * np.sqrt(D / A * (1 - rho**2))
+    e[0] = rng.standard_normal() * np.sqrt(D / A)
+    tau_s = np.interp(phi, np.arange(n_grid) * h, lfilter([1.0], [1.0, -rho], e))
+    tau = log_friction(v, TAU0, GAMMA, OMEGA0) + tau_s
+    theta_d = phi + (tau + INERTIA * acc) / KAPPA
+    quant = lambda x: np.round(x / Q) * Q  # noqa: E731
+    return t, quant(theta_d), quant(phi), v, tau
+
+
+@pytest.fixture(scope="module")
+def run():
+    t, theta_d, phi, v, tau = _synthetic()
+    res = analyze_arrays(t, theta_d, phi, kappa=KAPPA, inertia=INERTIA, rate=RATE, resolution=Q,
+                         chunk_size=7919)
+    return t, theta_d, phi, v, tau, res
+
+
+def test_events_match_the_true_velocity(run) -> None:
+    t, _, phi, v, tau, res = run
+    thr = res.velocity_threshold
+    assert thr == pytest.approx(auto_velocity_threshold(Q, RATE, 51, 3))
+    truth = detect_slip_events(t, phi, v, tau, velocity_threshold=thr, release_threshold=thr / 2)
+    assert len(res.events) == len(truth) == 120
+    # start/end are threshold crossings of a smoothed velocity: within a few ms of the truth
+    np.testing.assert_allclose(res.events.t_start, truth.t_start, atol=0.02)
+    np.testing.assert_allclose(res.events.duration, truth.duration, atol=0.03)
+    np.testing.assert_allclose(res.events.size, truth.size, rtol=0.02, atol=2e-4)
+
+
+def test_friction_law_recovered(run) -> None:
+    fr = run[-1].friction
+    assert fr.tau0 == pytest.approx(TAU0, rel=0.01)
+    assert fr.gamma == pytest.approx(GAMMA, rel=0.05)
+    assert fr.omega0 == pytest.approx(OMEGA0, rel=0.1)
+
+
+def test_velocity_and_torque_summaries(run) -> None:
+    t, _, phi, v, tau, res = run
+    assert res.velocity_mean == pytest.approx((phi[-1] - phi[0]) / (t[-1] - t[0]))
+    assert res.velocity.moving_fraction == pytest.approx(np.mean(v > res.velocity_threshold), abs=0.01)
+    grid_truth = np.interp(res.grid_phi, phi[np.r_[True, np.diff(phi) > 0]], tau[np.r_[True, np.diff(phi) > 0]])
+    assert res.torque.mean == pytest.approx(grid_truth.mean(), abs=3e-4)
+    assert res.torque.std == pytest.approx(grid_truth.std(), rel=0.05)
+    assert res.at_detachment.n == len(res.events)
+    assert res.at_stationary.n >= len(res.events)      # at least the velocity maximum of each slip
+
+
+def test_results_json_has_every_key(run, tmp_path) -> None:
+    res = run[-1]
+    path = write_results_json(res, tmp_path / "results.json")
+    data = json.loads(path.read_text())
+    for key in REQUIRED_KEYS:
+        assert key in data, key
+    assert data["events.count"] == 120
+    assert data["sum_variable.M"] == [1, 16, 256, 512]
+    assert len(data["sum_variable.kotz_r"]) == 4
+
+
+def test_report_writes_figures_and_html(run, tmp_path) -> None:
+    from shear_cell.analysis.report import write_report
+
+    path = write_report(run[-1], tmp_path)
+    text = path.read_text()
+    for name in ("torque_pdf", "autocorrelation", "friction_law", "slip_events", "velocity_pdf"):
+        png = tmp_path / f"{name}.png"
+        assert png.is_file() and png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+        assert f"alt='{name}'" in text
+    assert "data:image/png;base64," in text and "friction.gamma" in text
+
+
+def test_chunking_does_not_change_results() -> None:
+    t, theta_d, phi, _, _ = _synthetic(seed=3, n_ev=15)
+    a = analyze_arrays(t, theta_d, phi, kappa=KAPPA, inertia=INERTIA, rate=RATE, resolution=Q, chunk_size=100_000)
+    b = analyze_arrays(t, theta_d, phi, kappa=KAPPA, inertia=INERTIA, rate=RATE, resolution=Q, chunk_size=997)
+    np.testing.assert_allclose(a.events.duration, b.events.duration, rtol=1e-12)
+    np.testing.assert_allclose(a.grid_tau, b.grid_tau, rtol=0, atol=1e-12)
+    assert a.friction.gamma == pytest.approx(b.friction.gamma, rel=1e-6)   # optimizer tolerance
+
+
+def test_options_validation() -> None:
+    with pytest.raises(ParameterError, match="analysis.window"):
+        AnalysisOptions(window=20)
+    with pytest.raises(ParameterError, match="analysis.bogus"):
+        options_from_mapping({"bogus": 1})
+    assert options_from_mapping({"M": [1, 4]}).M == (1, 4)
+    with pytest.raises(ParameterError, match="analysis.velocity_threshold"):
+        t = np.arange(100) / RATE
+        analyze_arrays(t, t, t, kappa=1.0, inertia=0.0, rate=RATE)     # no threshold, no resolution
