@@ -49,3 +49,12 @@ def test_too_few_bins() -> None:
     bins = velocity_bins(np.array([0.1, 0.2]), np.array([1.0, 1.0]), edges=np.array([0.0, 1.0]), min_count=1)
     with pytest.raises(AnalysisError, match="velocity bins"):
         fit_friction(bins)
+
+
+def test_omega0_unresolved_when_slips_stay_below_it() -> None:
+    rng = np.random.default_rng(32)
+    v = rng.uniform(0.0005, 0.003, 50_000)              # all far below omega0 = 0.1
+    tau = log_friction(v, TAU0, GAMMA, 0.1) + 1e-4 * rng.standard_normal(v.size)
+    fit = fit_friction(velocity_bins(v, tau, edges=np.geomspace(5e-4, 3e-3, 21), min_count=50))
+    assert not fit.omega0_resolved
+    assert fit.tau0 == pytest.approx(TAU0, rel=0.01)

@@ -50,3 +50,15 @@ def test_streaming_autocovariance_equals_batch(chunk: int) -> None:
     for i in range(0, x.size, chunk):
         s.push(x[i:i + chunk])
     np.testing.assert_allclose(s.correlation(), ref, atol=1e-10)
+
+
+def test_unresolved_corner_is_reported_not_guessed() -> None:
+    """A record much shorter than 1/a: no flat part, a is NaN, D still from 2D/k^2."""
+    rng = np.random.default_rng(5)
+    a_small, h, n = 0.01, 1e-3, 20000          # 20 rad of record, correlation angle 100 rad
+    rho = np.exp(-a_small * h)
+    e = rng.standard_normal(n) * np.sqrt(D / a_small * (1 - rho**2))
+    x = lfilter([1.0], [1.0, -rho], e)
+    fit = fit_ou_spectrum(angle_spectrum(x, step=h, nperseg=1 << 12), k_max=300.0)
+    assert not fit.resolved and np.isnan(fit.a)
+    assert fit.D == pytest.approx(D, rel=0.15)

@@ -136,3 +136,44 @@ def test_options_validation() -> None:
     with pytest.raises(ParameterError, match="analysis.velocity_threshold"):
         t = np.arange(100) / RATE
         analyze_arrays(t, t, t, kappa=1.0, inertia=0.0, rate=RATE)     # no threshold, no resolution
+
+
+def test_torque_only_bag(tmp_path) -> None:
+    """A bag with only a WrenchStamped torque topic gives the recorded-torque summary."""
+    from scipy import stats
+
+    from shear_cell.analysis.pipeline import analyze_bag
+    from shear_cell.recording import messages as M
+    from shear_cell.recording.writer import BagWriter
+    from shear_cell.statistics import gamma_shape_from_log_ratio
+
+    rng = np.random.default_rng(9)
+    tau = rng.gamma(10.0, 0.01, 3000)
+    t_ns = (np.arange(tau.size) * 1_000_000).astype(np.int64)
+    path = tmp_path / "bag"
+    with BagWriter(path, "mcap", metadata={}) as bag:
+        bag.add_topic("/lab/torque", M.WRENCH_STAMPED, "reliable_deep")
+        for t, cdr in zip(t_ns, M.wrench_stamped_cdr(t_ns, "plate", torque_z=tau)):
+            bag.write_raw("/lab/torque", int(t), cdr)
+    res = analyze_bag(path, torque_topic="/lab/torque", options=AnalysisOptions(chunk_size=700))
+    rt = res.recorded_torque
+    assert rt.n == tau.size
+    assert rt.mean == pytest.approx(tau.mean(), rel=1e-12)
+    assert rt.std == pytest.approx(tau.std(), rel=1e-9)
+    assert rt.skewness == pytest.approx(stats.skew(tau), rel=1e-6)
+    s = np.log(tau.mean()) - np.log(tau).mean()
+    assert rt.gamma_shape == pytest.approx(gamma_shape_from_log_ratio(s), rel=1e-9)
+    flat = res.to_flat()
+    assert flat["recorded_torque.n"] == tau.size and "only the recorded torque" in flat["notes"][0]
+    from shear_cell.analysis.report import write_report
+    assert write_report(res, tmp_path / "out").is_file()
+
+
+def test_config_file_equals_the_defaults() -> None:
+    """config/analysis.yaml documents exactly the defaults of AnalysisOptions."""
+    from pathlib import Path
+
+    import yaml
+
+    data = yaml.safe_load((Path(__file__).resolve().parents[1] / "config" / "analysis.yaml").read_text())
+    assert options_from_mapping(data) == AnalysisOptions()

@@ -6,10 +6,11 @@ resolution as in the experiment.
 
 * Friction law, ``recovery`` scene (I 0.05, kappa 0.99, tau0 0.2, gamma
   0.5, omega0 0.01, D 4e-4, a 2). The velocity-binned mean torque over
-  slips is tau_d(v) + E[tau_s | v]; over a short run the landscape term is
-  as large as the whole weakening of tau_d (a few 1e-3 N m, see
-  physics.md and the notes in shear_cell/analysis/state_space.py), so the
-  estimator chain is checked (1) with the landscape switched off, from the
+  slips is tau_d(v) + E[tau_s | v]. The plate runs faster where the
+  landscape is low, and over a feasible run E[tau_s | v] varies with v by
+  about as much as tau_d itself does in this regime (its whole weakening
+  is (2 ln 2 - 1) gamma omega0 = 2e-3 N m; tau_s has std 1.4e-2 N m), so
+  gamma is not recoverable to 5% from the data alone here. The estimator chain is checked (1) with the landscape switched off, from the
   data alone, and (2) with the landscape on, subtracting the recorded
   ground-truth tau_s from the *estimated* torque: what remains is the
   estimator's and the binning's own error.
@@ -90,6 +91,7 @@ def test_landscape_D_and_a_from_spectrum(bags) -> None:
     assert res.spectrum.D == pytest.approx(1e-3, rel=0.15)       # sliding scene: D 1e-3, a 1
     assert res.spectrum.a == pytest.approx(1.0, rel=0.15)
     assert res.autocorrelation.phi_c == pytest.approx(1.0, rel=0.25)
+    assert res.to_flat()["stochastic_torque.a_from_autocorrelation"] == pytest.approx(1.0, rel=0.25)
 
 
 def test_mcap_and_sqlite3_give_identical_results(bags) -> None:

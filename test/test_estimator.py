@@ -86,6 +86,7 @@ def test_streaming_equals_offline(chunk: int) -> None:
         if len(out):   # fixed delay: the newest output is window//2 samples behind the input
             assert out.t[-1] == t[min(i + chunk, t.size) - 1 - 25]
         parts.append(out)
+        assert s._t.size <= 51                     # bounded state: one window
     parts.append(s.flush())
     on = TorqueEstimate.concat(parts)
     np.testing.assert_array_equal(on.t, off.t)

@@ -81,6 +81,7 @@ def test_streaming_equals_offline(chunk: int) -> None:
     det = StreamingSlipDetector(0.02)
     on = SlipEvents.concat([det.push(t[i:i + chunk], phi[i:i + chunk], v[i:i + chunk], tau[i:i + chunk])
                             for i in range(0, t.size, chunk)], velocity_threshold=0.02)
+    assert det._last.size == 4                     # bounded state: one sample + one open event
     assert len(on) == len(off) > 30
     for f in ("t_start", "duration", "size", "torque_drop", "peak_velocity", "tau_start"):
         np.testing.assert_array_equal(getattr(on, f), getattr(off, f))
@@ -89,3 +90,22 @@ def test_streaming_equals_offline(chunk: int) -> None:
 def test_bad_threshold() -> None:
     with pytest.raises(ParameterError, match="events.velocity_threshold"):
         StreamingSlipDetector(-1.0)
+
+
+@pytest.mark.parametrize("chunk", [1, 50, 100_000])
+def test_hysteresis_merges_chatter_and_streams_identically(chunk: int) -> None:
+    # one slip whose velocity dips below the start level but not below the release level
+    v = np.array([0, 0, 1.0, 2.0, 0.8, 2.0, 1.0, 0.4, 0, 0, 1.2, 0.3, 0, 0])
+    t = np.arange(v.size, dtype=float)
+    phi = np.cumsum(v)
+    plain = detect_slip_events(t, phi, v, np.zeros(v.size), velocity_threshold=0.9)
+    hyst = detect_slip_events(t, phi, v, np.zeros(v.size), velocity_threshold=0.9, release_threshold=0.5)
+    assert len(plain) == 3 and len(hyst) == 2
+    # start at the 0.9 crossing between t=1 and 2, end at the 0.5 crossing between t=6 and 7
+    assert hyst.t_start[0] == pytest.approx(1.9) and hyst.duration[0] == pytest.approx(6 + 5 / 6 - 1.9)
+    det = StreamingSlipDetector(0.9, 0.5)
+    on = SlipEvents.concat([det.push(t[i:i + chunk], phi[i:i + chunk], v[i:i + chunk], np.zeros(v[i:i + chunk].size))
+                            for i in range(0, v.size, chunk)])
+    np.testing.assert_allclose(on.duration, hyst.duration, rtol=1e-14)
+    with pytest.raises(ParameterError, match="release_threshold"):
+        StreamingSlipDetector(0.5, 0.9)

@@ -135,3 +135,40 @@ def test_log_law_slip_matches_solve_ivp():
     assert not np.any(gt.stuck[m])
     np.testing.assert_allclose(gt.v[m], sol.y[2], rtol=0, atol=1e-8)
     np.testing.assert_allclose(gt.phi[m], sol.y[1], rtol=0, atol=1e-9)
+
+
+def _half_moment_shape(v: np.ndarray) -> float:
+    """Gamma shape c from E[sqrt v]^2 / E[v] = Gamma(c + 1/2)^2 / (Gamma(c)^2 c).
+
+    Robust to exact zeros (unlike the likelihood) and less tail-sensitive
+    than mean^2/variance.
+    """
+    from scipy import optimize, special
+
+    r = np.mean(np.sqrt(v)) ** 2 / np.mean(v)
+
+    def f(c: float) -> float:
+        return 2 * special.gammaln(c + 0.5) - 2 * special.gammaln(c) - math.log(c) - math.log(r)
+
+    return optimize.brentq(f, 1e-3, 1e3)
+
+
+@pytest.mark.parametrize("c", [0.5, 2.0])
+def test_abbm_velocity_is_gamma(c):
+    # I = 0, linear friction, a << kappa^2/D: velocity sampled in time is
+    # Gamma(shape c = gamma kappa omega / D, scale D / (gamma kappa)).
+    gam, kappa, D = 1.0, 1.0, 1.0
+    omega = c * D / (gam * kappa)
+    sc = Scene(drive=DriveSpec(omega=omega), spring=SpringSpec(kappa=kappa),
+               plate=PlateSpec(inertia=0.0),
+               friction=FrictionSpec(law="linear", tau0=0.0, gamma=gam),
+               landscape=LandscapeSpec(law="ou", D=D, a=1e-4),
+               integrator=IntegratorSpec("overdamped", 0.005 * gam / kappa),
+               output=OutputSpec(rate=2.0))
+    gt = Simulator(sc, seed=0).run(6000.0)
+    v = gt.v[gt.t > 200.0]
+    assert np.all(v >= 0.0)
+    shape = _half_moment_shape(v)
+    assert abs(shape / c - 1.0) < 0.05
+    scale = np.mean(v) / shape
+    assert abs(scale / (D / (gam * kappa)) - 1.0) < 0.1

@@ -144,6 +144,10 @@ class FrictionFit:
         Standard errors from the weighted least-squares covariance.
     bins : VelocityBins
         The data fitted.
+    omega0_resolved : bool
+        False when the fitted minimum lies above the fastest velocity bin
+        (slips never reach omega0): omega0 is then only a lower bound and
+        tau0, gamma describe the weakening branch alone.
     """
 
     tau0: float
@@ -153,6 +157,7 @@ class FrictionFit:
     gamma_err: float
     omega0_err: float
     bins: VelocityBins
+    omega0_resolved: bool = True
 
     def tau_d(self, v: np.ndarray) -> np.ndarray:
         """Fitted tau_d(v) (N m); negative v is clipped to 0 (the law is undefined at v <= -omega0)."""
@@ -180,6 +185,7 @@ def fit_friction(bins: VelocityBins, *, weighted: bool = True) -> FrictionFit:
                                bounds=([-np.inf, 0.0, 1e-12], [np.inf, np.inf, np.inf]), maxfev=20000)
     except (RuntimeError, ValueError) as err:
         raise AnalysisError(f"friction fit did not converge: {err}") from err
-    err = np.sqrt(np.diag(pcov))
+    err = np.sqrt(np.abs(np.diag(pcov)))
+    resolved = bool(popt[2] < v.max())
     return FrictionFit(float(popt[0]), float(popt[1]), float(popt[2]), float(err[0]), float(err[1]),
-                       float(err[2]), bins)
+                       float(err[2]), bins, resolved)

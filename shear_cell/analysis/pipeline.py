@@ -16,7 +16,7 @@ from __future__ import annotations
 import json
 import math
 from collections.abc import Callable, Iterable, Iterator
-from dataclasses import asdict, dataclass, field, is_dataclass
+from dataclasses import asdict, dataclass, field, is_dataclass, replace
 from pathlib import Path
 from typing import Any
 
@@ -74,6 +74,55 @@ def estimator_wavenumber_limit(rate: float, window: int, polyorder: int, v: np.n
 
 
 @dataclass(frozen=True)
+class TorqueSummary:
+    """Moments of a recorded torque topic (geometry_msgs/WrenchStamped torque.z, N m), sampled in time.
+
+    Attributes: topic, n, mean (N m), std (N m), skewness, gamma_shape (MLE; NaN if a value is <= 0).
+    """
+
+    topic: str
+    n: int
+    mean: float
+    std: float
+    skewness: float
+    gamma_shape: float
+
+
+def summarize_torque_chunks(chunks: Iterable[np.ndarray], topic: str = "") -> TorqueSummary:
+    """Streaming moments and Gamma MLE shape of torque samples (N m), bounded memory."""
+    from shear_cell.statistics.rolling import gamma_shape_from_log_ratio
+
+    n, c = 0, None
+    s1 = s2 = s3 = slog = 0.0
+    nonpos = 0
+    for x in chunks:
+        x = np.asarray(x, dtype=float)
+        x = x[np.isfinite(x)]
+        if x.size == 0:
+            continue
+        if c is None:
+            c = float(x[0])
+        d = x - c
+        n += x.size
+        s1 += float(d.sum()); s2 += float((d * d).sum()); s3 += float((d ** 3).sum())
+        pos = x > 0
+        nonpos += int(x.size - pos.sum())
+        slog += float(np.log(x[pos]).sum())
+    if n < 2 or c is None:
+        raise AnalysisError(f"torque topic {topic}: {n} samples, need >= 2")
+    m1 = s1 / n
+    var = max(s2 / n - m1 * m1, 0.0)
+    m3 = s3 / n - 3 * m1 * s2 / n + 2 * m1 ** 3
+    mean = c + m1
+    skew = m3 / var ** 1.5 if var > 0 else math.nan
+    r = math.nan
+    if nonpos == 0 and var > 0:
+        sr = math.log(mean) - slog / n
+        r = float(gamma_shape_from_log_ratio(sr)) if sr > 0 else math.nan
+    return TorqueSummary(topic, n, float(mean), float(math.sqrt(var)), float(skew), r)
+
+
+@dataclass(frozen=True)
 class EventStatistics:
     """Distributions of one event quantity (durations in s or sizes in rad)."""
 
@@ -113,6 +162,8 @@ class AnalysisResults:
     velocity_mean: float
     scene: dict[str, Any] = field(default_factory=dict)
     notes: tuple[str, ...] = ()
+    recorded_torque: TorqueSummary | None = None
+    tau_s_autocorrelation: AutocorrelationFit | None = None
 
     def to_flat(self) -> dict[str, Any]:
         """Dotted keys (SI units) as written to results.json; NaN where not computable."""
@@ -145,17 +196,20 @@ class AnalysisResults:
         out["sum_variable.r1"] = sv.r1 if sv else nan
         fr = self.friction
         for k in ("tau0", "gamma", "omega0"):
-            out[f"friction.{k}"] = getattr(fr, k) if fr else nan
-            out[f"friction.{k}_err"] = getattr(fr, f"{k}_err") if fr else nan
+            ok = fr is not None and (k != "omega0" or fr.omega0_resolved)
+            out[f"friction.{k}"] = getattr(fr, k) if ok else nan
+            out[f"friction.{k}_err"] = getattr(fr, f"{k}_err") if ok else nan
         sp = self.spectrum
         for k in ("D", "a"):
             out[f"stochastic_torque.{k}"] = getattr(sp, k) if sp else nan
             out[f"stochastic_torque.{k}_err"] = getattr(sp, f"{k}_err") if sp else nan
         out["stochastic_torque.std"] = float(np.std(self.grid_tau_s)) if self.grid_tau_s is not None else nan
+        acs = self.tau_s_autocorrelation
+        out["stochastic_torque.a_from_autocorrelation"] = 1.0 / acs.phi_c if acs and acs.phi_c > 0 else nan
         out["events.count"] = len(self.events)
         out["events.velocity_threshold"] = self.velocity_threshold
         out["events.release_threshold"] = self.velocity_threshold * self.options.release_fraction
-        out["events.sample_period"] = 1.0 / self.rate
+        out["events.sample_period"] = 1.0 / self.rate if self.rate > 0 else nan
         for name, st in (("duration", self.durations), ("size", self.sizes)):
             pl = st.power_law if st else None
             wb = st.weibull if st else None
@@ -181,6 +235,14 @@ class AnalysisResults:
         out["analysis.grid_points"] = int(self.grid_phi.size)
         for k, v in asdict(self.options).items():
             out[f"options.{k}"] = list(v) if isinstance(v, tuple) else v
+        rt = self.recorded_torque
+        if rt is not None:
+            out["recorded_torque.topic"] = rt.topic
+            out["recorded_torque.n"] = rt.n
+            out["recorded_torque.mean"] = rt.mean
+            out["recorded_torque.std"] = rt.std
+            out["recorded_torque.skewness"] = rt.skewness
+            out["recorded_torque.gamma_shape"] = rt.gamma_shape
         out.update(self.scene)
         out["notes"] = list(self.notes)
         return out
@@ -382,18 +444,33 @@ def _finalize(acc: _Accumulator, kappa: float, inertia: float, rate: float, thr:
     fr = None
     try:
         fr = fit_friction(acc.fric.result(opts.friction_min_count))
+        if not fr.omega0_resolved:
+            notes.append(f"friction: omega0 not resolved (fit {fr.omega0:.3g} rad/s > fastest binned velocity "
+                         f"{fr.bins.v_mean.max():.3g} rad/s: slips do not reach the minimum of tau_d); "
+                         "friction.omega0 reported as null")
     except AnalysisError as err:
         notes.append(f"friction: {err}")
 
-    tau_s = sp = None
+    tau_s = sp = ac_s = None
     if fr is not None and gtau.size:
         tau_s = gtau - fr.tau_d(gv)
+        if tau_s.size >= 10:
+            try:
+                max_lag = int(min(round(opts.acf_max_lag / step), tau_s.size - 1))
+                ac_s = fit_exponential_decay(np.arange(max_lag + 1) * step, autocorrelation(tau_s, max_lag=max_lag),
+                                             min_lag=opts.acf_min_lag, min_acf=opts.acf_min_acf)
+            except AnalysisError as err:
+                notes.append(f"autocorrelation of tau_s: {err}")
         try:
             spec = angle_spectrum(tau_s, step=step, nperseg=opts.welch_nperseg)
             k_max = opts.spectrum_k_max
             if k_max is None:
                 k_max = min(spec.k[-1] / 5, estimator_wavenumber_limit(rate, opts.window, opts.polyorder, gv))
             sp = fit_ou_spectrum(spec, k_max=k_max)
+            if not sp.resolved:
+                notes.append(f"spectrum: corner a below the lowest wavenumber {sp.k_range[0]:.3g} 1/rad "
+                             f"(angle record {gphi[-1] - gphi[0]:.3g} rad too short): a not resolved, "
+                             "D from the high-k asymptote")
         except AnalysisError as err:
             notes.append(f"spectrum: {err}")
 
@@ -408,7 +485,7 @@ def _finalize(acc: _Accumulator, kappa: float, inertia: float, rate: float, thr:
     vmean = (acc.phi_last - acc.phi_first) / span if span > 0 else math.nan
     return AnalysisResults(opts, kappa, inertia, rate, thr, acc.n, span, gphi, gtau, gv, tau_s, tq, det, sta,
                            stat_tau, ac, sv, fr, sp, events, durations, sizes, vel, float(vmean), scene,
-                           tuple(notes))
+                           tuple(notes), None, ac_s)
 
 
 def analyze_arrays(t: np.ndarray, theta_d: np.ndarray, phi: np.ndarray, *, kappa: float, inertia: float,
@@ -443,7 +520,7 @@ def _joint_columns(names: tuple[str, ...], joints: tuple[str, str]) -> tuple[int
 
 
 def analyze_bag(path: str | Path, *, options: AnalysisOptions | None = None, encoder_topic: str = ENCODER_TOPIC,
-                joints: tuple[str, str] = ("motor", "plate"),
+                joints: tuple[str, str] = ("motor", "plate"), torque_topic: str | None = None,
                 progress: Callable[[int, int], None] | None = None) -> AnalysisResults:
     """Analyse a rosbag2 bag (MCAP or sqlite3) from its encoder JointState topic.
 
@@ -457,6 +534,11 @@ def analyze_bag(path: str | Path, *, options: AnalysisOptions | None = None, enc
         sensor_msgs/JointState topic with motor and plate angles (rad).
     joints : (str, str)
         Joint names of the motor and plate angle (columns 0 and 1 if absent).
+    torque_topic : str, optional
+        geometry_msgs/WrenchStamped topic of a recorded torque (e.g. the
+        torque_estimator node's ``/torque/estimate``): summarized as
+        ``recorded_torque.*``. A bag with this topic and no encoder topic
+        gives the torque summary only.
     progress : callable, optional
         ``progress(done, total)`` in messages.
 
@@ -472,6 +554,12 @@ def analyze_bag(path: str | Path, *, options: AnalysisOptions | None = None, enc
     opts = options or AnalysisOptions()
     with BagReader(path) as bag:
         scene = bag.scene
+        recorded = None
+        if torque_topic is not None:
+            recorded = summarize_torque_chunks(
+                (ch["torque_z"] for ch in bag.iter_chunks(torque_topic, chunk_size=opts.chunk_size)), torque_topic)
+            if encoder_topic not in bag.topics:
+                return _torque_only(opts, recorded, _flatten_scene(scene, bag.seed), encoder_topic)
         kappa = opts.kappa if opts.kappa is not None else (scene.spring.kappa if scene else None)
         inertia = opts.inertia if opts.inertia is not None else (scene.plate.inertia if scene else None)
         if kappa is None or inertia is None:
@@ -497,8 +585,19 @@ def analyze_bag(path: str | Path, *, options: AnalysisOptions | None = None, enc
                 yield ch["t"], ch["position"][:, i_m], ch["position"][:, i_p]
 
         cb = (lambda n: progress(n, total)) if progress is not None else None
-        return analyze_chunks(gen(), kappa=float(kappa), inertia=float(inertia), rate=float(rate), options=opts,
-                              resolution=resolution, scene=_flatten_scene(scene, bag.seed), progress=cb)
+        res = analyze_chunks(gen(), kappa=float(kappa), inertia=float(inertia), rate=float(rate), options=opts,
+                             resolution=resolution, scene=_flatten_scene(scene, bag.seed), progress=cb)
+        return replace(res, recorded_torque=recorded) if recorded is not None else res
+
+
+def _torque_only(opts: AnalysisOptions, recorded: TorqueSummary, scene: dict[str, Any],
+                 encoder_topic: str) -> AnalysisResults:
+    z = np.empty(0)
+    nan = math.nan
+    return AnalysisResults(opts, nan, nan, nan, nan, recorded.n, nan, z, z, z, None, None, None, None, z, None,
+                           None, None, None, SlipEvents.empty(nan), None, None, None, nan, scene,
+                           (f"no encoder topic {encoder_topic}: only the recorded torque is summarized",),
+                           recorded)
 
 
 def _jsonable(x: Any) -> Any:

@@ -169,6 +169,9 @@ def _fig_events(r: AnalysisResults) -> Figure | None:
             frac = w.n / max(len(r.events), 1)
             ax.loglog(x, frac * weibull_density(x, w.shape, w.scale), "r-",
                       label=f"Weibull: mode {w.mode:.3g}, mean {w.mean:.3g} {unit}")
+        pos = st.density[st.density > 0]
+        if pos.size:
+            ax.set_ylim(pos.min() / 5, pos.max() * 5)
         ax.set_xlabel(f"{label} ({unit})")
         ax.set_ylabel(f"probability density (1/{unit})")
         ax.legend(fontsize=7)

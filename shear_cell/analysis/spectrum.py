@@ -60,7 +60,12 @@ def angle_spectrum(x: np.ndarray, *, step: float, nperseg: int = 32768) -> Spect
 
 @dataclass(frozen=True)
 class SpectrumFit:
-    """Fit of S(k) = 2D/(a^2+k^2): D (N^2 m^2/rad) and a (1/rad) with standard errors."""
+    """Fit of S(k) = 2D/(a^2+k^2): D (N^2 m^2/rad) and a (1/rad) with standard errors.
+
+    ``resolved`` is False when the fitted corner a lies below the lowest
+    fitted wavenumber (record too short for the flat part of the spectrum):
+    then ``a`` and ``a_err`` are NaN and ``D`` is the high-k asymptote's.
+    """
 
     D: float
     a: float
@@ -68,6 +73,7 @@ class SpectrumFit:
     a_err: float
     k_range: tuple[float, float]
     spectrum: Spectrum
+    resolved: bool = True
 
 
 def fit_ou_spectrum(spec: Spectrum, *, k_max: float | None = None, k_min: float = 0.0) -> SpectrumFit:
@@ -113,4 +119,8 @@ def fit_ou_spectrum(spec: Spectrum, *, k_max: float | None = None, k_min: float 
         D_err, a_err = float(D * np.sqrt(cov[0, 0])), float(a * np.sqrt(cov[1, 1]))
     except np.linalg.LinAlgError:
         D_err = a_err = float("nan")
+    if a < kk[0]:
+        # Corner unresolved: keep only the asymptote S ~ 2D/k^2 (fit D with a fixed at 0).
+        D = float(np.exp(np.mean(lsb + 2 * np.log(kb) - np.log(2.0))))
+        return SpectrumFit(D, float("nan"), float("nan"), float("nan"), (float(kk[0]), float(kk[-1])), spec, False)
     return SpectrumFit(float(D), float(a), D_err, a_err, (float(kk[0]), float(kk[-1])), spec)

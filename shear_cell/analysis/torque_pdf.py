@@ -34,7 +34,7 @@ class GammaFit:
         Scale (data units, e.g. N m).
     shape_ci : tuple of float
         Asymptotic (Fisher information) confidence interval of r at ``confidence``,
-        computed with ``n_effective`` independent samples.
+        computed with ``n_effective`` independent samples (lower end clipped at 0).
     n : int
         Number of samples.
     n_effective : float
@@ -100,7 +100,8 @@ def gamma_mle(x: np.ndarray, *, confidence: float = 0.95, n_effective: float | N
         raise ParameterError("n_effective", n_effective, "a number of samples > 0")
     se = np.sqrt(r / (n_eff * (r * float(polygamma(1, r)) - 1.0)))
     z = float(stats.norm.ppf(0.5 + confidence / 2))
-    return GammaFit(r, float(x.mean() / r), (r - z * se, r + z * se), int(x.size), n_eff, confidence)
+    return GammaFit(r, float(x.mean() / r), (float(max(r - z * se, 0.0)), float(r + z * se)), int(x.size), n_eff,
+                    confidence)
 
 
 def standardized_gamma_density(z: np.ndarray, r: float) -> np.ndarray:

@@ -24,6 +24,9 @@ def register(subparsers: Any) -> None:
                         help="analysis options (YAML mapping; defaults: config/analysis.yaml)")
     parser.add_argument("--encoder-topic", default="/encoder/joint_states", metavar="TOPIC",
                         help="sensor_msgs/JointState topic with [motor, plate] angles (rad)")
+    parser.add_argument("--torque-topic", default=None, metavar="TOPIC",
+                        help="geometry_msgs/WrenchStamped torque topic to summarize as recorded_torque.* "
+                             "(e.g. /torque/estimate); used alone when the bag has no encoder topic")
     parser.add_argument("--joints", default="motor,plate", metavar="MOTOR,PLATE",
                         help="joint names of the motor and plate angles (default: motor,plate)")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
@@ -79,7 +82,7 @@ def run(args: argparse.Namespace) -> int:
 
     try:
         res = analyze_bag(args.bag, options=opts, encoder_topic=args.encoder_topic,
-                          joints=(joints[0], joints[1]), progress=progress)
+                          joints=(joints[0], joints[1]), torque_topic=args.torque_topic, progress=progress)
     finally:
         if bar is not None:
             bar.close()
@@ -89,12 +92,14 @@ def run(args: argparse.Namespace) -> int:
         from shear_cell.analysis.report import write_report
 
         report = write_report(res, out, title=f"shear_cell analysis of {args.bag}")
-    print(f"analysed {res.n_samples} encoder samples ({res.duration:g} s, {res.grid_phi.size} grid points)")
+    print(f"analysed {res.n_samples} samples ({res.duration:g} s, {res.grid_phi.size} grid points)")
     for key in ("torque.mean", "torque.std", "torque.skewness", "torque.gamma_shape", "autocorrelation.phi_c",
                 "friction.tau0", "friction.gamma", "friction.omega0", "stochastic_torque.D", "stochastic_torque.a",
                 "events.count", "events.velocity_threshold", "events.duration.exponent",
-                "events.duration.peak_mode", "velocity.mean"):
-        v = flat.get(key)
+                "events.duration.peak_mode", "velocity.mean", "recorded_torque.mean", "recorded_torque.std"):
+        if key not in flat:
+            continue
+        v = flat[key]
         print(f"  {key} = {v:.6g}" if isinstance(v, float) and math.isfinite(v) else f"  {key} = {v}")
     for note in res.notes:
         print(f"  note: {note}")

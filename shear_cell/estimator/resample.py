@@ -91,8 +91,6 @@ class StreamingAngleResampler:
         else:
             cols = [np.concatenate([self._last[i:i + 1], c]) for i, c in enumerate([phi, t, *vals])]
         pm = np.maximum.accumulate(cols[0])
-        if self._last is None:
-            pass
         k_last = int(np.floor(pm[-1] / self.step))
         ks = np.arange(self._k_next, k_last + 1)
         g = ks * self.step

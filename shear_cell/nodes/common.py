@@ -144,6 +144,7 @@ class ShearCellNode(_rclpy_node_base()):  # type: ignore[misc]
             self._progress_pub = self.publisher(PROGRESS_TOPIC, Header, count=False)
         self._progress_ns: int | None = None
         self._progress_sent: int | None = None
+        self._progress_wall = 0.0
         self.is_ready = False
         self._diag_timer = self.create_timer(self.p["diagnostics_period"], self._publish_diagnostics,
                                              clock=self._wall)
@@ -248,8 +249,14 @@ class ShearCellNode(_rclpy_node_base()):  # type: ignore[misc]
             if self._progress_ns is None:
                 self._progress_ns = READY_NS
             self.on_ready()
-        if self._progress_pub is None or self._progress_ns == self._progress_sent:
+        if self._progress_pub is None:
             return
+        now = time.monotonic()
+        # publish on change, and re-send every 0.5 s: late joiners do not always get the
+        # transient-local sample (measured with rmw_fastrtps), a heartbeat makes it robust
+        if self._progress_ns == self._progress_sent and now - self._progress_wall < 0.5:
+            return
+        self._progress_wall = now
         from std_msgs.msg import Header
         t = self._progress_ns
         msg = Header(frame_id=self.NAME)
@@ -323,6 +330,7 @@ def run(node_cls: type[ShearCellNode], argv: Sequence[str] | None = None) -> int
         print(f"{node_cls.NAME}: unexpected arguments {user} (see -h)", file=sys.stderr)
         return 2
     import rclpy
+    from rclpy.exceptions import InvalidParameterValueException
     from rclpy.executors import ExternalShutdownException
     rclpy.init(args=argv)
     node = None
@@ -338,11 +346,13 @@ def run(node_cls: type[ShearCellNode], argv: Sequence[str] | None = None) -> int
         code = getattr(node, "exit_code", 0)
     except (KeyboardInterrupt, ExternalShutdownException):
         code = getattr(node, "exit_code", 0) if node is not None else 0
-    except (ValueError, ShearCellError) as err:  # bad parameters, scene or bag path at start-up
+    except (ValueError, ShearCellError, InvalidParameterValueException) as err:
+        # bad parameters (out of range, rejected), scene or bag path at start-up
         print(f"{node_cls.NAME}: error: {err}", file=sys.stderr)
         code = 2
     finally:
         if node is not None:
+            print(f"{node_cls.NAME}: {time.process_time():.2f} s of CPU time", flush=True)
             try:
                 node.on_shutdown()
             finally:

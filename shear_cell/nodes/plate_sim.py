@@ -124,6 +124,7 @@ class PlateSim(ShearCellNode):
         self._wall_ref = 0.0
         self._sim_ref = 0.0
         self._wall_start = 0.0
+        self._wall_finish: float | None = None
         self._last_log = time.monotonic()
         self._tick_timer = self.create_timer(self.p["tick_period"], self._tick, clock=self._wall)
         self.get_logger().info(f"scene {self.scene.name} seed {self.seed}; max_lead {self.max_lead} s; "
@@ -196,6 +197,7 @@ class PlateSim(ShearCellNode):
             self._publish_until(target)
         if duration > 0 and self.sim.t >= duration:
             self.finished_at = now
+            self._wall_finish = now
             self.get_logger().info(f"reached duration {duration} s; waiting for the graph to settle")
 
     def _publish_until(self, target: float) -> None:
@@ -224,8 +226,13 @@ class PlateSim(ShearCellNode):
         self.exit_code = 0
         self.context.try_shutdown()
 
+    def _wall_elapsed(self) -> float:
+        if not self.started:
+            return 0.0
+        return (self._wall_finish or time.monotonic()) - self._wall_start
+
     def diagnostic_values(self) -> dict[str, Any]:
-        wall = time.monotonic() - self._wall_start if self.started else 0.0
+        wall = self._wall_elapsed()
         return {"sim time (s)": f"{self.sim.t:.6f}",
                 "achieved rtf": f"{self.sim.t / wall:.3f}" if wall > 0 else "0",
                 "lead stalls": self._stalls, "late commands": self.follower.late,
@@ -233,7 +240,7 @@ class PlateSim(ShearCellNode):
                 "slowest progress (s)": f"{self._slowest():.6f}"}
 
     def on_shutdown(self) -> None:
-        wall = time.monotonic() - self._wall_start if self.started else 0.0
+        wall = self._wall_elapsed()
         print(f"plate_sim: t = {self.sim.t:.6f} s of simulated time in {wall:.3f} s of wall time "
               f"(achieved rtf {self.sim.t / wall if wall else 0:.3f}), late commands "
               f"{self.follower.late}, lead stalls {self._stalls}", flush=True)

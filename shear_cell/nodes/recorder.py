@@ -23,8 +23,11 @@ HEADER_FIRST = {"sensor_msgs/msg/JointState", "geometry_msgs/msg/WrenchStamped",
                 "diagnostic_msgs/msg/DiagnosticArray", "rosgraph_msgs/msg/Clock"}
 """Types whose serialized form starts with a stamp (header, or Clock's clock field)."""
 
-PACED_TOPICS = ("/ground_truth/joint_states", "/ground_truth/friction", "/encoder/joint_states")
-"""High-rate inputs whose stamps define the recorder's progress."""
+PACED_TOPICS = ("/ground_truth/joint_states", "/ground_truth/friction", "/encoder/joint_states",
+                "/torque/estimate", "/torque/plate_velocity")
+"""High-rate inputs whose stamps define the recorder's progress (min over them): a
+backlog on any of them holds plate_sim back before a writer's history (depth 1000) can
+overwrite unacknowledged samples."""
 
 
 class Recorder(ShearCellNode):
@@ -77,7 +80,11 @@ class Recorder(ShearCellNode):
 
         def cb(cdr: bytes) -> None:
             t_ns = raw_stamp_ns(cdr) if has_stamp else self.get_clock().now().nanoseconds
-            write(topic, t_ns, cdr)
+            try:
+                write(topic, max(t_ns, 0), cdr)  # log times >= 0 (progress 'ready' is -1 s)
+            except Exception as err:  # noqa: BLE001 - count it, keep recording the rest
+                self.error(f"{topic}: cannot write message at {t_ns} ns: {err}")
+                return
             counts[topic] += 1
             if gt:
                 self._check_gap(t_ns)

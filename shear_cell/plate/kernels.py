@@ -46,7 +46,10 @@ Schemes (``SCHEMES``):
   with v >= 0 (within dt/4096 of the stop), where it immediately
   re-detaches if the spring already exceeds the threshold. If no point of
   the step has v >= 0 the plate stays stuck for the step (a barrier right
-  ahead). The ABBM velocity statistics are reproduced (test_limits).
+  ahead). The ABBM velocity statistics are reproduced (test_limits); the
+  remaining bias is first order in dt: for c = 0.5 the fitted Gamma shape
+  is about 3 % low at dt = 0.01 gamma/kappa, 1.5 % at 0.005, < 1 % at
+  0.0025 (measured, 6000 s runs).
 """
 from __future__ import annotations
 
@@ -56,7 +59,7 @@ import numpy as np
 from numba import njit
 
 from shear_cell.motor.drive import integral, reach_time, seg_end, seg_index, seg_integral, seg_omega, theta_at
-from shear_cell.plate.friction import dtau_d, static_threshold, tau_d
+from shear_cell.plate.friction import LINEAR, LOG, static_threshold, tau_d
 from shear_cell.plate.landscape import evaluate
 
 EULER, RK2, RK4, OVERDAMPED = 0, 1, 2, 3
@@ -90,7 +93,27 @@ def _phi2(x: float) -> float:
     return (x + math.expm1(-x)) / (x * x)
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
+def _tau_s(lseed, li, lf, base, cxl, cxr, mc, sdl, phi):
+    """tau_s(phi), skipping the call entirely without a landscape."""
+    if li[0] == 0:
+        return 0.0
+    return evaluate(lseed, li, lf, base, cxl, cxr, mc, sdl, phi)
+
+
+@njit(cache=True, inline="always")
+def _td(law, tau0, gam, w0, v):
+    """tau_d(v) on scalars (same formulas as friction.tau_d, no array argument)."""
+    if law == LOG:
+        if v >= 0.0:
+            return tau0 + gam * (v - 2.0 * w0 * math.log1p(v / w0))
+        return tau0 - gam * v
+    if law == LINEAR:
+        return tau0 + gam * v
+    return tau0
+
+
+@njit(cache=True, inline="always")
 def slip_step(scheme, h, t, s, phi, v, kseg, tk, wk, sk, law, fp, inertia, kappa,
               lseed, li, lf, base, cxl, cxr, mc, sdl):
     """One step of length ``h`` (s) from (t, s, phi, v) inside drive segment ``kseg``.
@@ -98,60 +121,88 @@ def slip_step(scheme, h, t, s, phi, v, kseg, tk, wk, sk, law, fp, inertia, kappa
     Returns ``(s1, phi1, v1)``; ``v1`` may be negative (the caller then
     locates the stop). For ``overdamped`` the incoming ``v`` is ignored and
     ``v1 = (kappa s1 - tau0 - tau_s(phi1)) / gamma``.
+
+    Written flat on purpose: the landscape is called only inside ``if`` on
+    its law and the drive/friction are evaluated on scalars, because every
+    call with array arguments costs reference counting (measured 3x slower).
     """
+    tau0 = fp[0]
+    gam = fp[1]
+    w0 = fp[2]
+    noisy = li[0] != 0
+    t0k = tk[kseg]
+    wseg = wk[kseg]
+    sig = sk[kseg]
+    w_a = wseg + sig * (t - t0k)
+    # drive integral over [t, t + h] inside the segment
+    dth = h * (wseg + 0.5 * sig * ((t - t0k) + (t + h - t0k)))
     if scheme == OVERDAMPED:
-        tau0 = fp[0]
-        gam = fp[1]
-        ts0 = evaluate(lseed, li, lf, base, cxl, cxr, mc, sdl, phi)
+        ts0 = 0.0
+        if noisy:
+            ts0 = evaluate(lseed, li, lf, base, cxl, cxr, mc, sdl, phi)
         f0 = kappa * s - tau0 - ts0
         lam = kappa / gam
         x = lam * h
-        w0 = seg_omega(tk, wk, sk, kseg, t)
-        sig = sk[kseg]
-        # F(h) = F0 e^{-x} + kappa int_0^h e^{-lam (h-u)} (w0 + sig u) du
-        f1 = f0 * math.exp(-x) + kappa * (w0 * h * _phi1(x) + sig * h * h * _phi2(x))
-        dth = seg_integral(tk, wk, sk, kseg, t, t + h)
+        # F(h) = F0 e^{-x} + kappa int_0^h e^{-lam (h-u)} (w_a + sig u) du
+        f1 = f0 * math.exp(-x) + kappa * (w_a * h * _phi1(x) + sig * h * h * _phi2(x))
         s1 = s + (f1 - f0) / kappa
         phi1 = phi + (dth - (s1 - s))
-        ts1 = evaluate(lseed, li, lf, base, cxl, cxr, mc, sdl, phi1)
+        ts1 = 0.0
+        if noisy:
+            ts1 = evaluate(lseed, li, lf, base, cxl, cxr, mc, sdl, phi1)
         v1 = (kappa * s1 - tau0 - ts1) / gam
         return s1, phi1, v1
     inv_i = 1.0 / inertia
+    ts = 0.0
+    if noisy:
+        ts = evaluate(lseed, li, lf, base, cxl, cxr, mc, sdl, phi)
     if scheme == EULER:
-        ts0 = evaluate(lseed, li, lf, base, cxl, cxr, mc, sdl, phi)
-        acc = (kappa * s - tau_d(law, fp, v) - ts0) * inv_i
-        jac = dtau_d(law, fp, v) * inv_i
+        acc = (kappa * s - _td(law, tau0, gam, w0, v) - ts) * inv_i
+        if law == LOG:
+            jac = (gam * (v - w0) / (v + w0) if v >= 0.0 else -gam) * inv_i
+        elif law == LINEAR:
+            jac = gam * inv_i
+        else:
+            jac = 0.0
         v1 = v + h * acc / (1.0 + h * jac)
         phi1 = phi + h * v1
-        s1 = s + seg_integral(tk, wk, sk, kseg, t, t + h) - h * v1
+        s1 = s + dth - h * v1
         return s1, phi1, v1
-    # explicit Runge-Kutta on y = (s, phi, v)
-    w_a = seg_omega(tk, wk, sk, kseg, t)
-    w_m = seg_omega(tk, wk, sk, kseg, t + 0.5 * h)
-    k1s = w_a - v
-    k1p = v
-    k1v = (kappa * s - tau_d(law, fp, v) - evaluate(lseed, li, lf, base, cxl, cxr, mc, sdl, phi)) * inv_i
+    # explicit Runge-Kutta on y = (s, phi, v); a trial stage with v < 0 (only
+    # possible just before a located stop) does not move the plate backwards:
+    # its position rate is max(v, 0) (and the stretch rate omega_D - max(v, 0)),
+    # its friction the C1 continuation. Identical to classical RK while v >= 0.
+    w_m = wseg + sig * (t + 0.5 * h - t0k)
+    k1p = max(v, 0.0)
+    k1s = w_a - k1p
+    k1v = (kappa * s - _td(law, tau0, gam, w0, v) - ts) * inv_i
     s2 = s + 0.5 * h * k1s
     p2 = phi + 0.5 * h * k1p
     v2 = v + 0.5 * h * k1v
-    k2s = w_m - v2
-    k2p = v2
-    k2v = (kappa * s2 - tau_d(law, fp, v2) - evaluate(lseed, li, lf, base, cxl, cxr, mc, sdl, p2)) * inv_i
+    k2p = max(v2, 0.0)
+    k2s = w_m - k2p
+    if noisy:
+        ts = evaluate(lseed, li, lf, base, cxl, cxr, mc, sdl, p2)
+    k2v = (kappa * s2 - _td(law, tau0, gam, w0, v2) - ts) * inv_i
     if scheme == RK2:
         return s + h * k2s, phi + h * k2p, v + h * k2v
-    w_b = seg_omega(tk, wk, sk, kseg, t + h)
+    w_b = wseg + sig * (t + h - t0k)
     s3 = s + 0.5 * h * k2s
     p3 = phi + 0.5 * h * k2p
     v3 = v + 0.5 * h * k2v
-    k3s = w_m - v3
-    k3p = v3
-    k3v = (kappa * s3 - tau_d(law, fp, v3) - evaluate(lseed, li, lf, base, cxl, cxr, mc, sdl, p3)) * inv_i
+    k3p = max(v3, 0.0)
+    k3s = w_m - k3p
+    if noisy:
+        ts = evaluate(lseed, li, lf, base, cxl, cxr, mc, sdl, p3)
+    k3v = (kappa * s3 - _td(law, tau0, gam, w0, v3) - ts) * inv_i
     s4 = s + h * k3s
     p4 = phi + h * k3p
     v4 = v + h * k3v
-    k4s = w_b - v4
-    k4p = v4
-    k4v = (kappa * s4 - tau_d(law, fp, v4) - evaluate(lseed, li, lf, base, cxl, cxr, mc, sdl, p4)) * inv_i
+    k4p = max(v4, 0.0)
+    k4s = w_b - k4p
+    if noisy:
+        ts = evaluate(lseed, li, lf, base, cxl, cxr, mc, sdl, p4)
+    k4v = (kappa * s4 - _td(law, tau0, gam, w0, v4) - ts) * inv_i
     c = h / 6.0
     return (s + c * (k1s + 2.0 * k2s + 2.0 * k3s + k4s),
             phi + c * (k1p + 2.0 * k2p + 2.0 * k3p + k4p),
@@ -238,85 +289,98 @@ def advance(st, tk, wk, sk, thk, law, fp, inertia, kappa, scheme, dt,
     n = 0
     k = k0
     tau_thr = static_threshold(law, fp)
+    t = st[ST_T]
+    s = st[ST_S]
+    phi = st[ST_PHI]
+    v = st[ST_V]
+    stuck = st[ST_STUCK] != 0.0
+    t_ref = st[ST_TREF]
+    s_ref = st[ST_SREF]
+    kseg = seg_index(tk, t)
+    nseg = tk.size
+    status = 0
     while k <= k1:
         t_s = k * period
-        t = st[ST_T]
-        if st[ST_STUCK] != 0.0:
-            phi = st[ST_PHI]
-            ts = evaluate(lseed, li, lf, base, cxl, cxr, mc, sdl, phi)
+        if stuck:
+            ts = _tau_s(lseed, li, lf, base, cxl, cxr, mc, sdl, phi)
             if math.isnan(ts):
-                return 1
-            need = (tau_thr + ts) / kappa - st[ST_SREF]
-            t_det = reach_time(tk, wk, sk, st[ST_TREF], need)
+                status = 1
+                break
+            need = (tau_thr + ts) / kappa - s_ref
+            t_det = reach_time(tk, wk, sk, t_ref, need)
             if t_det < t:
                 t_det = t
             if t_det >= t_s:
-                s_k = st[ST_SREF] + integral(tk, wk, sk, st[ST_TREF], t_s)
-                _emit(out, n, t_s, s_k, phi, 0.0, True, ts, tk, wk, sk, thk, law, fp, kappa)
-                st[ST_T] = t_s
-                st[ST_S] = s_k
+                s = s_ref + integral(tk, wk, sk, t_ref, t_s)
+                t = t_s
+                _emit(out, n, t, s, phi, 0.0, True, ts, tk, wk, sk, thk, law, fp, kappa)
                 n += 1
                 k += 1
                 continue
-            st[ST_S] = st[ST_SREF] + integral(tk, wk, sk, st[ST_TREF], t_det)
-            st[ST_T] = t_det
-            st[ST_V] = 0.0
-            st[ST_STUCK] = 0.0
+            s = s_ref + integral(tk, wk, sk, t_ref, t_det)
+            t = t_det
+            v = 0.0
+            stuck = False
+            kseg = seg_index(tk, t)
             continue
         if t == t_s:
-            ts = evaluate(lseed, li, lf, base, cxl, cxr, mc, sdl, st[ST_PHI])
-            _emit(out, n, t, st[ST_S], st[ST_PHI], st[ST_V], False, ts, tk, wk, sk, thk, law, fp, kappa)
+            ts = _tau_s(lseed, li, lf, base, cxl, cxr, mc, sdl, phi)
+            _emit(out, n, t, s, phi, v, False, ts, tk, wk, sk, thk, law, fp, kappa)
             n += 1
             k += 1
             continue
-        kseg = seg_index(tk, t)
+        while kseg + 1 < nseg and tk[kseg + 1] <= t:
+            kseg += 1
         t_end = t + dt
-        t_b = seg_end(tk, kseg)
-        if t_b < t_end:
-            t_end = t_b
+        if kseg + 1 < nseg and tk[kseg + 1] < t_end:
+            t_end = tk[kseg + 1]
         if t_s <= t_end:
             t_end = t_s
         h = t_end - t
-        s = st[ST_S]
-        phi = st[ST_PHI]
-        v = st[ST_V]
         s1, p1, v1 = slip_step(scheme, h, t, s, phi, v, kseg, tk, wk, sk, law, fp, inertia, kappa,
                                lseed, li, lf, base, cxl, cxr, mc, sdl)
-        if not (math.isfinite(s1) and math.isfinite(p1) and math.isfinite(v1)):
-            if math.isnan(p1) or math.isnan(v1):
-                return 1 if scheme == OVERDAMPED else 2
-            return 2
-        if v1 < 0.0:
+        if not (v1 >= 0.0):
+            if math.isnan(v1) or math.isnan(s1) or math.isnan(p1):
+                status = 2
+                if math.isnan(_tau_s(lseed, li, lf, base, cxl, cxr, mc, sdl, phi)):
+                    status = 1
+                break
             v_start = v
             if scheme == OVERDAMPED:
-                ts0 = evaluate(lseed, li, lf, base, cxl, cxr, mc, sdl, phi)
+                ts0 = _tau_s(lseed, li, lf, base, cxl, cxr, mc, sdl, phi)
                 v_start = (kappa * s - fp[0] - ts0) / fp[1]
             x, s1, p1, v1 = _locate_stop(scheme, h, t, s, phi, v, kseg, tk, wk, sk, law, fp,
                                          inertia, kappa, lseed, li, lf, base, cxl, cxr, mc, sdl,
                                          v_start, v1)
             if x <= 0.0:
                 # no forward progress possible before the stop (a barrier right
-                # ahead): the plate stays stuck through this step.
-                st[ST_S] = s + seg_integral(tk, wk, sk, kseg, t, t_end)
-                st[ST_T] = t_end
-                st[ST_V] = 0.0
-                st[ST_STUCK] = 1.0
-                st[ST_TREF] = t_end
-                st[ST_SREF] = st[ST_S]
-                continue
-            t_stop = t + x
-            if t_stop >= t_end:  # the stop coincides with the step end
-                t_stop = t_end
-            st[ST_T] = t_stop
-            st[ST_S] = s1
-            st[ST_PHI] = p1
-            st[ST_V] = 0.0
-            st[ST_STUCK] = 1.0
-            st[ST_TREF] = t_stop
-            st[ST_SREF] = s1
+                # ahead): the plate stays stuck for this step.
+                s = s + seg_integral(tk, wk, sk, kseg, t, t_end)
+                t = t_end
+            else:
+                t_stop = t + x
+                if t_stop >= t_end:  # the stop coincides with the step end
+                    t_stop = t_end
+                t = t_stop
+                s = s1
+                phi = p1
+            v = 0.0
+            stuck = True
+            t_ref = t
+            s_ref = s
             continue
-        st[ST_T] = t_end
-        st[ST_S] = s1
-        st[ST_PHI] = p1
-        st[ST_V] = v1
-    return 0
+        if not (math.isfinite(s1) and math.isfinite(p1) and v1 < np.inf):
+            status = 2
+            break
+        t = t_end
+        s = s1
+        phi = p1
+        v = v1
+    st[ST_T] = t
+    st[ST_S] = s
+    st[ST_PHI] = phi
+    st[ST_V] = v
+    st[ST_STUCK] = 1.0 if stuck else 0.0
+    st[ST_TREF] = t_ref
+    st[ST_SREF] = s_ref
+    return status

@@ -171,7 +171,7 @@ class Simulator:
     >>> from shear_cell.scenes.spec import Scene
     >>> sim = Simulator(Scene(), seed=1)
     >>> gt = sim.run(0.01)
-    >>> gt.t[0], len(gt)
+    >>> float(gt.t[0]), len(gt)
     (0.0, 11)
     """
 
