@@ -42,19 +42,20 @@ def test_ou_spectrum_at_small_scales():
 
 
 def test_gamma_marginal_and_correlation():
-    D, a, r = 1e-3, 1.0, 3.0
+    D, a, r = 1e-3, 10.0, 3.0
     ls = Landscape(LandscapeSpec(law="gamma", D=D, a=a, shape=r), seed=2)
-    # nearly independent samples: spacing 3 correlation angles
-    xs = ls(np.arange(0.0, 9000.0, 3.0))
+    # 30000 nearly independent samples: spacing 3 correlation angles
+    xs = ls(np.arange(0.0, 9000.0, 3.0 / a))
     theta = np.sqrt(D / (a * r))
     z = xs / theta + r  # should be Gamma(r, 1)
     assert abs(np.mean(xs)) < 4 * np.sqrt(D / a / xs.size)
-    assert abs(np.var(xs) / (D / a) - 1) < 0.1
+    assert abs(np.var(xs) / (D / a) - 1) < 0.05
     assert stats.kstest(z, stats.gamma(r).cdf).pvalue > 0.01
+    assert abs(stats.skew(xs) / (2 / np.sqrt(r)) - 1) < 0.1
     shape, _, _ = stats.gamma.fit(xs, method="MM")
     assert abs(shape / r - 1) < 0.15
-    step = 0.01
-    x = ls(np.arange(9000.0, 10500.0, step))
+    step = 0.01 / a
+    x = ls(np.arange(9000.0, 9000.0 + 1500.0 / a, step))
     lags = np.array([20, 50, 100])
     np.testing.assert_allclose(_acf(x, lags), np.exp(-a * lags * step), atol=0.07)
 
@@ -106,3 +107,15 @@ def test_parameter_errors():
         Landscape(LandscapeSpec(law="ou", D=1e-3, a=0.0), 0)
     with pytest.raises(ParameterError, match="landscape.D"):
         Landscape(LandscapeSpec(law="ou", D=-1.0, a=1.0), 0)
+
+
+def test_hash_normals_are_standard_normal():
+    from scipy.special import ndtri
+
+    from shear_cell.plate.landscape import _ndtri, hash_normal
+
+    p = np.concatenate([np.linspace(1e-9, 1 - 1e-9, 20001), np.logspace(-300, -2, 300)])
+    approx = np.array([_ndtri(x) for x in p])
+    assert np.max(np.abs(approx - ndtri(p)) / np.maximum(np.abs(ndtri(p)), 1e-3)) < 1.2e-9
+    z = np.array([hash_normal(np.uint64(3), 0, 5, i, 7) for i in range(20000)])
+    assert stats.kstest(z, "norm").pvalue > 0.01

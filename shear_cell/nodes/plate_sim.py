@@ -237,7 +237,9 @@ class PlateSim(ShearCellNode):
                 "achieved rtf": f"{self.sim.t / wall:.3f}" if wall > 0 else "0",
                 "lead stalls": self._stalls, "late commands": self.follower.late,
                 "applied commands": len(self.follower.applied),
-                "slowest progress (s)": f"{self._slowest():.6f}"}
+                "slowest progress (s)": f"{self._slowest():.6f}",
+                "slowest node": min(self.pace_on, key=lambda n: self.progress.get(n, READY_NS))
+                if self.pace_on else ""}
 
     def on_shutdown(self) -> None:
         wall = self._wall_elapsed()

@@ -22,7 +22,9 @@ Ornstein-Uhlenbeck components X (rate ``b``, stationary standard deviation
    interpolated linearly (an error of order sqrt(2 D 1e-12), i.e. 1e-7
    sqrt(D) N m, far below any physical scale).
 3. Every normal deviate comes from a counter-based hash, splitmix64 of
-   (seed, component, level, base index, index in the cell), so a value is
+   (seed, component, level, base index, index in the cell), turned into a
+   53-bit uniform and then a normal by the inverse CDF (Acklam's rational
+   approximation, relative error < 1.2e-9), so a value is
    reproducible without storing it. The descent path of the last query is
    cached (per level), so nearby queries -- the integrator moves forward by
    small steps -- only redo the last levels.
@@ -228,14 +230,39 @@ def hash_key(seed: np.uint64, comp: int, i: int) -> np.uint64:
     return _mix(_mix(seed ^ _mix(np.uint64(comp))) ^ np.uint64(i))
 
 
+@njit(cache=True, inline="always")
+def _ndtri(p: float) -> float:
+    """Inverse standard normal CDF, Acklam's rational approximation.
+
+    Relative error < 1.2e-9 over (0, 1) (checked against scipy.special.ndtri
+    in test_landscape); the central 95 % needs no transcendental function.
+    """
+    if p < 0.02425:
+        q = math.sqrt(-2.0 * math.log(p))
+        return ((((((-7.784894002430293e-03 * q - 3.223964580411365e-01) * q - 2.400758277161838e+00) * q
+                   - 2.549732539343734e+00) * q + 4.374664141464968e+00) * q + 2.938163982698783e+00)
+                / ((((7.784695709041462e-03 * q + 3.224671290700398e-01) * q + 2.445134137142996e+00) * q
+                    + 3.754408661907416e+00) * q + 1.0))
+    if p > 0.97575:
+        q = math.sqrt(-2.0 * math.log1p(-p))
+        return -((((((-7.784894002430293e-03 * q - 3.223964580411365e-01) * q - 2.400758277161838e+00) * q
+                    - 2.549732539343734e+00) * q + 4.374664141464968e+00) * q + 2.938163982698783e+00)
+                 / ((((7.784695709041462e-03 * q + 3.224671290700398e-01) * q + 2.445134137142996e+00) * q
+                     + 3.754408661907416e+00) * q + 1.0))
+    q = p - 0.5
+    r = q * q
+    return ((((((-3.969683028665376e+01 * r + 2.209460984245205e+02) * r - 2.759285104469687e+02) * r
+               + 1.383577518672690e+02) * r - 3.066479806614716e+01) * r + 2.506628277459239e+00) * q
+            / (((((-5.447609879822406e+01 * r + 1.615858368580409e+02) * r - 1.556989798598866e+02) * r
+                 + 6.680131188771972e+01) * r - 1.328068155288572e+01) * r + 1.0))
+
+
 @njit(cache=True)
 def key_normal(key: np.uint64, level: int, j: int) -> float:
-    """Standard normal deviate keyed by (key, level, j) (Box-Muller on splitmix64)."""
+    """Standard normal deviate keyed by (key, level, j): splitmix64 -> 53-bit uniform -> ndtri."""
     h = _mix(_mix(key ^ np.uint64(level)) ^ np.uint64(j))
-    h2 = _mix(h ^ _C1)
-    u1 = (float(h >> _S11) + 1.0) * _TWO53  # (0, 1]
-    u2 = float(h2 >> _S11) * _TWO53  # [0, 1)
-    return math.sqrt(-2.0 * math.log(u1)) * math.cos(2.0 * math.pi * u2)
+    u = (float(h >> _S11) + 0.5) * _TWO53  # (0, 1), never 0 or 1
+    return _ndtri(u)
 
 
 @njit(cache=True)
