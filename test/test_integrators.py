@@ -107,3 +107,53 @@ def test_dt_validation():
         Simulator(replace(od, friction=FrictionSpec(law="coulomb")), 0)
     sim = Simulator(replace(od, friction=FrictionSpec(law="linear", tau0=0.1, gamma=0.5)), 0)
     assert sim.scheme == "overdamped"
+
+
+@pytest.mark.parametrize("scheme", ["euler", "rk2", "rk4"])
+def test_stop_located_inside_step(scheme):
+    # a decelerating Coulomb slip (kappa s < tau0): the step overshoots v = 0,
+    # the root finder must put the stop where |v| < 1e-13, and its time must
+    # match the closed form v(t) = v0 - (tau0 - kappa s0) t / I + O(t^2) root.
+    from shear_cell.plate.kernels import EULER, RK2, RK4, V_TOL, _locate_stop, slip_step
+    from shear_cell.plate.landscape import make_landscape
+
+    sid = {"euler": EULER, "rk2": RK2, "rk4": RK4}[scheme]
+    law, p = 2, np.array([0.1, 0.0, 0.1, 0.0])
+    ls = make_landscape(LandscapeSpec(law="none"), 0)
+    tk, wk, sk = np.array([0.0]), np.array([0.0]), np.array([0.0])  # motor at rest
+    inertia, kappa, s0, v0, h = 0.01, 0.36, 0.1, 0.05, 0.02
+    args = (tk, wk, sk, law, p, inertia, kappa, ls.seed, ls.li, ls.lf, ls.base, ls.cxl, ls.cxr,
+            ls.mc, ls.sdl)
+    s1, p1, v1 = slip_step(sid, h, 0.0, s0, 0.0, v0, 0, *args)
+    assert v1 < 0
+    x, s_stop, p_stop, v_stop = _locate_stop(sid, h, 0.0, s0, 0.0, v0, 0, *args, v0, v1)
+    assert abs(v_stop) < V_TOL == 1e-13
+    # exact: I v'' = -kappa v -> v = v0 cos(w t) - (tau0 - kappa s0)/(I w) sin(w t)
+    w = np.sqrt(kappa / inertia)
+    t_exact = np.arctan2(v0 * inertia * w, 0.1 - kappa * s0) / w
+    tol = {"euler": 2e-3, "rk2": 1e-4, "rk4": 1e-7}[scheme]
+    assert abs(x - t_exact) < tol
+
+
+def test_frequent_drive_commands_keep_memory_bounded():
+    # a motor node commanding at 100 Hz: the drive profile must not grow
+    rng = np.random.default_rng(4)
+    sim = Simulator(PAPER, seed=5)
+    ref = Simulator(PAPER, seed=5)
+    parts, t = [], 0.0
+    omegas = rng.uniform(0.0, 0.2, 3000)
+    for i, w in enumerate(omegas):
+        t = 0.01 * (i + 1)
+        sim.set_drive_speed(float(w), t)
+        parts.append(sim.run(t))
+    gt = GroundTruth.concat(parts)
+    assert sim.drive.tk.size < 20
+    # theta_D is the exact integral of the commanded zero-order hold
+    # (the scene's 0.05 rad/s holds until the first command at 0.01 s)
+    expected = np.concatenate(([0.0], 0.05 * 0.01 + np.concatenate(([0.0], np.cumsum(omegas) * 0.01))))
+    expected = expected[: gt.t.size]
+    np.testing.assert_allclose(gt.theta_d, expected, rtol=1e-10, atol=1e-13)
+    # same commands given in one go (unpruned profile) -> same samples
+    for i, w in enumerate(omegas):
+        ref.set_drive_speed(float(w), 0.01 * (i + 1))
+    assert _equal(gt, ref.run(t))

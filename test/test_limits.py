@@ -6,7 +6,6 @@ from dataclasses import replace
 
 import numpy as np
 import pytest
-from scipy import stats
 from scipy.integrate import solve_ivp
 
 from shear_cell.plate import Simulator

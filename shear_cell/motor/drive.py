@@ -59,33 +59,51 @@ class DriveProfile:
         return cls(tk, wk, sk, thk)
 
     def omega(self, t: np.ndarray | float) -> np.ndarray:
-        """omega_D at times ``t`` (s) in rad/s."""
+        """omega_D at times ``t >= tk[0]`` (s) in rad/s."""
         t = np.asarray(t, dtype=np.float64)
-        k = np.searchsorted(self.tk, t, side="right") - 1
+        k = np.maximum(np.searchsorted(self.tk, t, side="right") - 1, 0)
         return self.wk[k] + self.sk[k] * (t - self.tk[k])
 
     def theta(self, t: np.ndarray | float) -> np.ndarray:
-        """theta_D at times ``t`` (s) in rad (exact integral of omega_D from 0)."""
+        """theta_D at times ``t >= tk[0]`` (s) in rad (exact integral of omega_D from 0)."""
         t = np.asarray(t, dtype=np.float64)
-        k = np.searchsorted(self.tk, t, side="right") - 1
+        k = np.maximum(np.searchsorted(self.tk, t, side="right") - 1, 0)
         x = t - self.tk[k]
         return self.thk[k] + x * (self.wk[k] + 0.5 * self.sk[k] * x)
 
     def override(self, omega: float, t_from: float) -> DriveProfile:
         """Zero-order hold ``omega_D = omega`` from ``t_from`` (s) on.
 
-        The profile before ``t_from`` is kept unchanged (so the past, and
-        stick phases started before ``t_from``, are reproduced bitwise).
+        The profile before ``t_from`` is kept unchanged, including the motor
+        angles at the segment starts (so the past, and stick phases started
+        before ``t_from``, are reproduced bitwise).
         """
         if not (math.isfinite(omega) and omega >= 0.0):
             raise ParameterError("drive.omega", omega, "a finite value >= 0 rad/s")
-        if not (math.isfinite(t_from) and t_from >= 0.0):
-            raise ParameterError("t_from", t_from, "a finite time >= 0 s")
+        if not (math.isfinite(t_from) and t_from >= self.tk[0]):
+            raise ParameterError("t_from", t_from, f"a finite time >= {self.tk[0]} s")
         keep = self.tk < t_from
+        k = int(np.count_nonzero(keep)) - 1
+        th_from = self.thk[0] if k < 0 else self.thk[k] + seg_integral(
+            self.tk, self.wk, self.sk, k, self.tk[k], t_from)
         tk = np.append(self.tk[keep], t_from)
         wk = np.append(self.wk[keep], omega)
         sk = np.append(self.sk[keep], 0.0)
-        return DriveProfile.from_segments(tk, wk, sk)
+        thk = np.append(self.thk[keep], th_from)
+        for a in (tk, wk, sk, thk):
+            a.setflags(write=False)
+        return DriveProfile(tk, wk, sk, thk)
+
+    def prune(self, t_keep: float) -> DriveProfile:
+        """Drop the segments that end at or before ``t_keep`` (s).
+
+        The result is valid for ``t >= t_keep`` only and is bitwise equal
+        there; it keeps memory bounded when the drive is overridden often.
+        """
+        k = max(int(np.searchsorted(self.tk, t_keep, side="right")) - 1, 0)
+        if k == 0:
+            return self
+        return DriveProfile(self.tk[k:], self.wk[k:], self.sk[k:], self.thk[k:])
 
 
 def drive_from_spec(spec: DriveSpec) -> DriveProfile:

@@ -130,5 +130,6 @@ def observed_order(wp: WorkPrecision) -> float:
     ok = wp.errors > 0
     if np.count_nonzero(ok) < 2:
         raise AnalysisError("fewer than two non-zero errors")
-    return float(np.polyfit(np.log(wp.dts[ok]), np.log(wp.errors[ok]), 1)[0]) if math.isfinite(
-        float(np.sum(wp.errors[ok]))) else float("nan")
+    if not np.all(np.isfinite(wp.errors[ok])):
+        return math.nan
+    return float(np.polyfit(np.log(wp.dts[ok]), np.log(wp.errors[ok]), 1)[0])

@@ -58,7 +58,7 @@ import math
 import numpy as np
 from numba import njit
 
-from shear_cell.motor.drive import integral, reach_time, seg_end, seg_index, seg_integral, seg_omega, theta_at
+from shear_cell.motor.drive import integral, reach_time, seg_index, seg_integral, seg_omega, theta_at
 from shear_cell.plate.friction import LINEAR, LOG, static_threshold, tau_d
 from shear_cell.plate.landscape import evaluate
 

@@ -19,7 +19,8 @@ from shear_cell.errors import ParameterError, SimulationError
 from shear_cell.motor.drive import DriveProfile, drive_from_spec
 from shear_cell.plate.friction import friction_law, friction_params
 from shear_cell.plate.kernels import (N_OUT, N_STATE, O_PHI, O_S, O_STUCK, O_T, O_TD, O_TH, O_TS,
-                                      O_V, O_W, SCHEMES, ST_STUCK, advance)
+                                      O_V, O_W, SCHEMES, ST_STUCK, ST_T, ST_TREF,
+                                      advance)
 from shear_cell.plate.landscape import make_landscape
 from shear_cell.scenes.spec import Scene
 
@@ -210,7 +211,10 @@ class Simulator:
         t_from = self._t if t_from is None else float(t_from)
         if not (math.isfinite(t_from) and t_from >= self._t):
             raise ParameterError("t_from", t_from, f"a time >= the current time {self._t} s")
-        self._drive = self._drive.override(float(omega), t_from)
+        # the kernel never looks before its state time or the current stick's start
+        st = self._state
+        t_keep = min(st[ST_T], st[ST_TREF]) if st[ST_STUCK] != 0.0 else st[ST_T]
+        self._drive = self._drive.prune(t_keep).override(float(omega), t_from)
 
     def run(self, t_end: float) -> GroundTruth:
         """Advance to ``t_end`` (s); return the samples ``k / rate`` in ``(t_prev, t_end]``.
