@@ -7,6 +7,6 @@
     real_time_factor: 1.0      # simulated s per wall s; 0 = as fast as the graph keeps up
     duration: 0.0              # s of simulated time; 0 = run until stopped
     tick_period: 0.01          # s of wall time per simulation step and /clock message
-    max_lead: 0.5              # s: lead over the slowest paced node (flow control)
+    max_lead: 0.7              # s: lead over the slowest paced node (flow control; capped at 0.7 * 1000 / rate)
     pace_on: [motor, encoder, torque_estimator, statistics, recorder]
     settle: 1.0                # s of wall time the graph must be idle before exiting at duration

@@ -28,7 +28,7 @@ topics:
     type: rosgraph_msgs/msg/Clock
     qos: clock
     subscriber_qos: [clock, time_source]
-    rate: "plate_sim clock_rate (default 200 Hz of simulated time); simulate: output.rate"
+    rate: "plate_sim: once per simulation step (tick_period, default 100 Hz of wall time), stamped with the simulated time reached after that step's ground truth was published; simulate: output.rate"
     producers: [plate_sim, simulate]
     consumers: [motor, encoder, torque_estimator, statistics, recorder]
     frame: null

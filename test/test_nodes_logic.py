@@ -126,3 +126,18 @@ def _param_tables() -> dict[str, tuple[Param, ...]]:
     return {n: importlib.import_module(f"shear_cell.nodes.{n}").__dict__[
         {"motor": "Motor", "plate_sim": "PlateSim", "encoder": "Encoder", "torque_estimator": "TorqueEstimator",
          "statistics": "Statistics", "recorder": "Recorder"}[n]].PARAMS for n in NODE_NAMES}
+
+
+def test_launch_file_declares_the_same_graph():
+    """launch/shear_cell.launch.py cannot be run here (no launch_ros); it must at least
+    compile and start the same nodes as bringup, with plate_sim owning the clock."""
+    import ast
+
+    from shear_cell.nodes.contract import config_dir
+    src = (config_dir().parent / "launch" / "shear_cell.launch.py").read_text()
+    tree = ast.parse(src)
+    nodes = next(ast.literal_eval(n.value) for n in ast.walk(tree)
+                 if isinstance(n, ast.Assign) and getattr(n.targets[0], "id", "") == "NODES")
+    assert tuple(nodes) == START_ORDER
+    assert '"use_sim_time": name != "plate_sim"' in src
+    assert "generate_launch_description" in src

@@ -237,8 +237,15 @@ class ShearCellNode(_rclpy_node_base()):  # type: ignore[misc]
         return missing
 
     def report_progress(self, t_ns: int) -> None:
-        """All input up to simulated time ``t_ns`` (ns) has been processed."""
+        """All input up to simulated time ``t_ns`` (ns) has been processed.
+
+        Published at once when the previous report is older than half the
+        progress period (low latency for plate_sim's flow control), else by the
+        progress timer.
+        """
         self._progress_ns = t_ns
+        if self.is_ready and time.monotonic() - self._progress_wall >= 0.5 * self.p["progress_period"]:
+            self._tick_progress()
 
     def _tick_progress(self) -> None:
         if not self.is_ready:

@@ -22,7 +22,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from shear_cell.nodes.common import Param, ShearCellNode, raw_stamp_ns, run
+from shear_cell.nodes.common import Param, ShearCellNode, run
 
 ENCODER_NAMES = ("motor", "plate")
 
@@ -180,4 +180,4 @@ def main(argv: list[str] | None = None) -> int:
 if __name__ == "__main__":
     raise SystemExit(main())
 
-__all__ = ["BACKENDS", "Backend", "Encoder", "SimBackend", "main", "raw_stamp_ns"]
+__all__ = ["BACKENDS", "Backend", "Encoder", "SimBackend", "main"]

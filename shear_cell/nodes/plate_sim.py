@@ -78,7 +78,7 @@ class PlateSim(ShearCellNode):
               "0 = run until stopped", low=0.0, high=1e9, read_only=True),
         Param("tick_period", 0.01, "wall-clock period of simulation steps and /clock (s)",
               low=0.001, high=1.0, read_only=True),
-        Param("max_lead", 0.5, "largest lead of simulated time over the slowest paced node (s); "
+        Param("max_lead", 0.7, "largest lead of simulated time over the slowest paced node (s); "
               "capped so that no topic queue (depth 1000) can fill", low=0.001, high=60.0,
               read_only=True),
         Param("pace_on", ["motor", "encoder", "torque_estimator", "statistics", "recorder"],
@@ -103,7 +103,7 @@ class PlateSim(ShearCellNode):
         self.follower = CommandFollower()
         depth = 1000
         rate = max(self.scene.output.rate, self.scene.encoder.rate)
-        self.max_lead = min(float(self.p["max_lead"]), 0.5 * depth / rate)
+        self.max_lead = min(float(self.p["max_lead"]), 0.7 * depth / rate)
         self.pace_on = [n for n in self.p["pace_on"] if n in self.graph and n != self.NAME]
         self.progress: dict[str, int] = {}
         self._progress_changed = time.monotonic()
@@ -146,6 +146,8 @@ class PlateSim(ShearCellNode):
         if self.progress.get(msg.frame_id) != t:
             self.progress[msg.frame_id] = t
             self._progress_changed = time.monotonic()
+            if self.started and self.finished_at is None and self.p["real_time_factor"] == 0:
+                self._tick()  # as fast as possible: step as soon as the graph has caught up
 
     def apply(self, changed: dict[str, Any]) -> None:
         if "real_time_factor" in changed:

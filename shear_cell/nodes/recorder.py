@@ -15,8 +15,7 @@ import os
 import time
 from typing import Any
 
-from shear_cell.nodes.common import (NODE_NAMES, PROGRESS_TOPIC, READY_NS, Param, ShearCellNode,
-                                     raw_stamp_ns, run, topics_of)
+from shear_cell.nodes.common import READY_NS, Param, ShearCellNode, raw_stamp_ns, run, topics_of
 
 HEADER_FIRST = {"sensor_msgs/msg/JointState", "geometry_msgs/msg/WrenchStamped",
                 "geometry_msgs/msg/TwistStamped", "std_msgs/msg/Header",
@@ -143,4 +142,4 @@ def main(argv: list[str] | None = None) -> int:
 if __name__ == "__main__":
     raise SystemExit(main())
 
-__all__ = ["Recorder", "main", "NODE_NAMES", "PROGRESS_TOPIC"]
+__all__ = ["Recorder", "main"]
