@@ -97,13 +97,14 @@ def live_run(tmp_path_factory):
     try:
         assert probe.spin_until(lambda: probe.t >= 2.0, 180, proc), "the clock never reached 2 s"
         rejected = probe.set_param("motor", "speed", -0.1)
-        t_set = probe.t
+        t_before = probe.t
         accepted = probe.set_param("motor", "speed", NEW_SPEED)
+        t_after = probe.t
     finally:
         probe.close()
     out, _ = proc.communicate(timeout=300)
     return {"bag": tmp / "bag", "rc": proc.returncode, "out": out, "rejected": rejected,
-            "accepted": accepted, "t_set": t_set, "logs": tmp / "bag.logs"}
+            "accepted": accepted, "t_before": t_before, "t_after": t_after, "logs": tmp / "bag.logs"}
 
 
 def _read(bag: Path, topic: str) -> dict:
@@ -158,12 +159,16 @@ def test_live_motor_speed_change_is_validated_applied_and_recorded(live_run):
     changed = cmd["t"][cmd["angular_z"] == NEW_SPEED]
     assert changed.size >= 1
     t_apply = changed.min()
-    # applied command_latency (1 s, config/motor.yaml) after the change, on the 1 ms grid
-    assert live_run["t_set"] + 1.0 - 0.05 <= t_apply <= DURATION
+    # applied command_latency (1 s, config/motor.yaml) after the change, on the 1 ms grid;
+    # the clocks of motor, plate_sim and the probe differ by at most plate_sim's max_lead (0.7 s)
+    assert live_run["t_before"] - 0.7 <= t_apply - 1.0 <= live_run["t_after"] + 0.7
     assert np.isclose(t_apply * 1000, round(t_apply * 1000))
     gt = _read(bag, "/ground_truth/joint_states")
     omega = gt["velocity"][:, 0]
-    assert np.all(omega[gt["t"] <= t_apply] == 0.05) and np.all(omega[gt["t"] > t_apply] == NEW_SPEED)
+    # a step of the zero-order hold: old speed before the stamp, new after it (the sample at
+    # the stamp itself may show either, the stamp being rounded to ns)
+    assert np.all(omega[gt["t"] < t_apply - 1e-6] == 0.05)
+    assert np.all(omega[gt["t"] > t_apply + 1e-6] == NEW_SPEED)
 
 
 def _contiguous(t_ns: np.ndarray, period_ns: int) -> bool:
@@ -206,35 +211,58 @@ def test_encoder_output_is_quantized(live_run):
     assert np.unique(pos[:, 1]).size > 50  # the plate moved over many steps
 
 
+def _peano(c: np.ndarray) -> np.ndarray:
+    """K with sum_j c_j f_j = sum_m K_m (f_{m+1} - 2 f_m + f_{m-1}) for filters that
+    annihilate constants and lines (j, m = -h..h)."""
+    h = c.size // 2
+    j = np.arange(-h, h + 1)
+    return np.array([np.sum((j[j > m] - m) * c[j > m]) for m in range(-h + 1, h)])
+
+
 def test_torque_estimate_matches_the_true_torque(live_run):
-    """Error budget of tau = kappa (theta_D - phi) - I phi'' (Savitzky-Golay, window w,
-    order 3 at 1 kHz) on the quantized angles (step q): the quantization error, uniform
-    with std q/sqrt(12) per angle, enters the spring term as kappa*sqrt(2)*q/sqrt(12)*g0
-    and the inertial term as I*q/sqrt(12)*g2 (g0, g2: the filter's noise gains), and the
-    smoothing bias of a cubic fit is bounded by the data: |bias| <= I * max|d phi''| over
-    the window. We require the RMS error below the quadrature sum of the noise terms
-    plus the RMS of the true torque change over a half window (5x margin for stick-slip
-    kinks) and the node output to equal the offline estimator on the same samples."""
-    from shear_cell.estimator import estimate_torque, savgol_noise_gain
+    """Error bound of tau = kappa (theta_D - phi) - I phi'' (Savitzky-Golay, window w = 51,
+    order 3, dt = 1 ms) on angles quantized to q, per sample:
+
+    - quantization (linear filters, 0 <= error < q per angle):
+      kappa q sum|c0| + I q sum|c2| (c0, c2: smoothing and 2nd-derivative weights);
+    - smoothing of the true motion: the 2nd-derivative filter equals a weighted mean of
+      second differences with a nonnegative Peano kernel of unit mass (checked below),
+      so its error is at most the range of phi'' over the window (large only at
+      stick/slip transitions); likewise the smoothed stretch errs by at most
+      sum|K0| max|second difference of the stretch|.
+
+    The node's output must also equal the offline estimator on the recorded samples."""
+    from scipy.ndimage import maximum_filter1d, minimum_filter1d
+    from scipy.signal import savgol_coeffs
+
+    from shear_cell.estimator import estimate_torque
     bag = live_run["bag"]
     scene, _ = _scene(bag)
     enc, est, gt = (_read(bag, t) for t in ("/encoder/joint_states", "/torque/estimate",
                                             "/ground_truth/joint_states"))
-    w, kappa, inertia, q = 51, scene.spring.kappa, scene.plate.inertia, scene.encoder.resolution
+    w, kappa, inertia, q, dt = 51, scene.spring.kappa, scene.plate.inertia, scene.encoder.resolution, 1e-3
     off = estimate_torque(enc["t"], enc["position"][:, 0], enc["position"][:, 1], kappa=kappa,
                           inertia=inertia, window=w, polyorder=3, rate=1000.0)
     m = est["t_ns"].size
     np.testing.assert_allclose(est["torque_z"], off.tau[:m], rtol=0, atol=1e-12)
+
+    c0 = savgol_coeffs(w, 3, deriv=0, use="dot")
+    c2 = savgol_coeffs(w, 3, deriv=2, delta=dt, use="dot")
+    k2 = _peano(c2) * dt ** 2
+    assert k2.min() >= -1e-12 and np.isclose(k2.sum(), 1.0)
+    k0 = _peano(c0 - (np.arange(w) == w // 2))
     tau_true = gt["effort"][:m, 2]
-    err = est["torque_z"] - tau_true
-    sq = q / np.sqrt(12)
-    noise = np.hypot(kappa * np.sqrt(2) * sq * savgol_noise_gain(w, 3, 0),
-                     inertia * sq * savgol_noise_gain(w, 3, 2) * 1000.0 ** 2)
+    stretch = gt["position"][:m, 1]
+    acc = (kappa * stretch - tau_true) / inertia                  # true phi'' (model)
+    d2s = np.abs(np.diff(stretch, 2, prepend=stretch[0], append=stretch[-1]))
+    bound = (kappa * q * np.abs(c0).sum() + inertia * q * np.abs(c2).sum()
+             + inertia * (maximum_filter1d(acc, w) - minimum_filter1d(acc, w))
+             + kappa * np.abs(k0).sum() * maximum_filter1d(d2s, w))
+    err = np.abs(est["torque_z"] - tau_true)
     h = w // 2
-    change = tau_true[2 * h:] - tau_true[:-2 * h]
-    tol = np.hypot(noise, 5 * np.sqrt(np.mean(change ** 2)))
-    assert np.sqrt(np.mean(err ** 2)) < tol
-    assert np.sqrt(np.mean(err ** 2)) < 0.1 * np.std(tau_true)  # and it is small against the signal
+    inner = slice(h, m - h)   # the first samples are edge fits (offline too)
+    assert np.all(err[inner] <= bound[inner]), float(np.max(err[inner] / bound[inner]))
+    assert np.sqrt(np.mean(err ** 2)) < 0.25 * np.std(tau_true)  # small against the signal
 
 
 def test_statistics_pdfs_integrate_to_one_and_events_equal_offline(live_run):

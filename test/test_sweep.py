@@ -68,7 +68,13 @@ def test_dask_cluster_gives_the_same_rows_as_the_process_pool() -> None:
         address = cluster.scheduler_address.replace("tcp://", "dask://")
         with open_executor(address) as ex:
             remote = run_sweep(points, ex)
-    assert remote.rows == local.rows  # same seeds -> same simulation -> same analysis
+    # same seeds -> same simulation -> same analysis (NaN, where a fit is not
+    # computable on so short a run, compares equal to NaN here)
+    assert len(remote.rows) == len(local.rows)
+    for r, l in zip(remote.rows, local.rows):
+        assert r.keys() == l.keys()
+        for k in r:
+            assert r[k] == l[k] or (isinstance(r[k], float) and math.isnan(r[k]) and math.isnan(l[k])), k
     assert all(r["events.count"] > 0 for r in local.rows)
 
 

@@ -185,6 +185,11 @@ def run(args: argparse.Namespace) -> int:
           f"R = {rtf:g}, ROS_DOMAIN_ID={domain}, logs in {logs}", flush=True)
     ok = True
     t0 = time.monotonic()
+
+    def _terminate(signum: int, frame: Any) -> None:  # SIGTERM: stop the graph like Ctrl-C
+        raise KeyboardInterrupt
+
+    previous = signal.signal(signal.SIGTERM, _terminate)
     try:
         for name in START_ORDER:
             spec = by_name[name]
@@ -218,6 +223,7 @@ def run(args: argparse.Namespace) -> int:
             if name in procs:
                 codes[name] = _stop(procs[name])
         lock.close()
+        signal.signal(signal.SIGTERM, previous)
     wall = time.monotonic() - t0
     for name, code in codes.items():
         if code != 0:

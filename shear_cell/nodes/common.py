@@ -303,8 +303,12 @@ class ShearCellNode(_rclpy_node_base()):  # type: ignore[misc]
                                   hardware_id=self.NAME,
                                   values=[KeyValue(key=k, value=v) for k, v in values.items()])
         msg = DiagnosticArray(status=[status])
-        msg.header.stamp = self.get_clock().now().to_msg()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(max(self.now_ns(), 0), 1_000_000_000)
         self._diag_pub.publish(msg)
+
+    def now_ns(self) -> int:
+        """Current (simulated) time in ns, used to stamp /diagnostics."""
+        return self.get_clock().now().nanoseconds
 
     def on_shutdown(self) -> None:
         """Called once after spinning stops (context may be shut down: do not publish)."""

@@ -228,6 +228,10 @@ class PlateSim(ShearCellNode):
         self.exit_code = 0
         self.context.try_shutdown()
 
+    def now_ns(self) -> int:
+        """plate_sim owns simulated time: its clock is the simulator's."""
+        return s_to_ns(self.sim.t)
+
     def _wall_elapsed(self) -> float:
         if not self.started:
             return 0.0
