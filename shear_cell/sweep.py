@@ -33,6 +33,7 @@ SWEEP_KEYS = (
     "events.count",
     "events.duration.peak_mode",
     "events.duration.peak_mean",
+    "events.duration.log_mode",
     "events.duration.median",
     "events.duration.mean",
     "events.duration.exponent",
@@ -64,6 +65,10 @@ class SweepPoint:
         Seed of the run (recorded in the bag).
     duration : float
         Simulated time (s).
+    analysis : tuple of str
+        ``option=value`` overrides of the analysis options
+        (:class:`shear_cell.analysis.options.AnalysisOptions`), e.g.
+        ``window=11`` for a 200 Hz encoder.
     """
 
     scene: str
@@ -72,6 +77,7 @@ class SweepPoint:
     value: float
     seed: int
     duration: float
+    analysis: tuple[str, ...] = ()
 
 
 @dataclass(frozen=True)
@@ -174,8 +180,30 @@ def parse_vary(text: str) -> tuple[str, list[float]]:
     return key, vals
 
 
+def analysis_options(overrides: Sequence[str]) -> Any:
+    """AnalysisOptions from ``option=value`` strings (values parsed as YAML scalars).
+
+    Raises
+    ------
+    ParameterError
+        Malformed item or an option the analysis rejects.
+    """
+    import yaml
+
+    from shear_cell.analysis.options import options_from_mapping
+
+    data: dict[str, Any] = {}
+    for item in overrides:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise ParameterError("--analysis-set", item, "OPTION=VALUE")
+        data[key.strip()] = yaml.safe_load(value)
+    return options_from_mapping(data)
+
+
 def build_points(scene: str, key: str, values: Sequence[float], seeds: Sequence[int],
-                 duration: float, overrides: Sequence[str] = ()) -> list[SweepPoint]:
+                 duration: float, overrides: Sequence[str] = (),
+                 analysis: Sequence[str] = ()) -> list[SweepPoint]:
     """All (value, seed) points of a sweep, validated before any work.
 
     Raises
@@ -190,12 +218,13 @@ def build_points(scene: str, key: str, values: Sequence[float], seeds: Sequence[
         raise ParameterError("--duration", duration, "a simulated time > 0 s")
     if not seeds:
         raise ParameterError("--seeds", list(seeds), "at least one integer seed")
+    analysis_options(analysis)  # fail before any work
     points = []
     for value in values:
         ovr = (*overrides, f"{key}={value!r}")
         load_scene(scene, ovr)  # fail before any work
-        points.extend(SweepPoint(scene, tuple(ovr), key, float(value), int(s), float(duration))
-                      for s in seeds)
+        points.extend(SweepPoint(scene, tuple(ovr), key, float(value), int(s), float(duration),
+                                 tuple(analysis)) for s in seeds)
     return points
 
 
@@ -213,7 +242,7 @@ def run_point(point: SweepPoint) -> dict[str, Any]:
     try:
         bag = work / "bag"
         simulate_to_bag(scene, point.seed, point.duration, bag, progress=False)
-        flat = analyze_bag(bag).to_flat()
+        flat = analyze_bag(bag, options=analysis_options(point.analysis)).to_flat()
     finally:
         shutil.rmtree(work, ignore_errors=True)
     row: dict[str, Any] = {"key": point.key, "value": point.value, "seed": point.seed}
@@ -249,7 +278,8 @@ def fit_power_law(x: Sequence[float], y: Sequence[float]) -> dict[str, float]:
     return {"exponent": float(slope), "exponent_err": err, "prefactor": float(math.exp(icpt)), "n": n}
 
 
-FITTED = ("events.duration.peak_mode", "events.duration.peak_mean", "events.duration.median",
+FITTED = ("events.duration.peak_mode", "events.duration.peak_mean", "events.duration.log_mode",
+          "events.duration.median",
           "events.size.peak_mode", "events.size.peak_mean")
 
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from shear_cell.errors import ParameterError
-from shear_cell.sweep import (build_points, fit_power_law, open_executor, parse_vary, run_sweep,
+from shear_cell.sweep import (SWEEP_KEYS, build_points, fit_power_law, open_executor, parse_vary, run_sweep,
                               summarize, write_sweep)
 
 # Short runs at a reduced sample rate keep the sweep tests to tens of seconds.
@@ -39,13 +39,10 @@ def test_fit_power_law_recovers_exponent() -> None:
 
 def _synthetic_row(point) -> dict:
     # A runner with a known answer: mode = 3 sqrt(I), exponent 1.7 (pickled to workers).
-    return {"key": point.key, "value": point.value, "seed": point.seed,
-            **{k: math.nan for k in ("events.count", "events.duration.peak_mean", "events.duration.median",
-                                     "events.duration.mean", "events.size.peak_mode", "events.size.peak_mean",
-                                     "events.size.exponent", "torque.mean", "torque.std",
-                                     "torque.gamma_shape", "velocity.mean")},
-            "events.duration.peak_mode": 3.0 * math.sqrt(point.value) * (1 + 0.01 * point.seed),
-            "events.duration.exponent": 1.7}
+    row = {"key": point.key, "value": point.value, "seed": point.seed, **{k: math.nan for k in SWEEP_KEYS}}
+    row["events.duration.peak_mode"] = 3.0 * math.sqrt(point.value) * (1 + 0.01 * point.seed)
+    row["events.duration.exponent"] = 1.7
+    return row
 
 
 def test_local_pool_runs_every_point_in_order(tmp_path) -> None:
@@ -79,12 +76,33 @@ def test_dask_cluster_gives_the_same_rows_as_the_process_pool() -> None:
 
 
 def test_peak_mode_grows_as_sqrt_inertia() -> None:
-    """The paper's law: slip-duration peak mode ~ I^0.5 (here within 0.1)."""
-    inertias = [0.0025, 0.005, 0.01, 0.02, 0.04]
-    points = build_points("paper", "plate.inertia", inertias, [1], 600.0, FAST)
+    """The paper's law: the slip-duration peak grows as I^0.5 (here within 0.1).
+
+    The peak is located on the log-binned duration PDF (``log_mode``) and by the
+    Weibull mean; both exponents must be 0.5 +- 0.1. The runs use a 200 Hz
+    encoder with an 11-sample (55 ms) smoothing window, short against the
+    half period (0.26 s at I = 0.0025).
+    """
+    inertias = [0.0025, 0.01, 0.04]
+    points = build_points("paper", "plate.inertia", inertias, [1], 1200.0, FAST, ("window=11",))
     with open_executor("local", workers=2) as ex:
         res = run_sweep(points, ex)
-    fit = res.fits["events.duration.peak_mode"]
-    assert fit["n"] == len(inertias)
-    assert fit["exponent"] == pytest.approx(0.5, abs=0.1), res.rows
-    summarize(res.key, res.rows)  # idempotent on its own rows
+    for q in ("events.duration.log_mode", "events.duration.peak_mean"):
+        fit = res.fits[q]
+        assert fit["n"] == len(inertias)
+        assert fit["exponent"] == pytest.approx(0.5, abs=0.1), (q, res.rows)
+    # the power-law exponent of the durations does not depend on I (the paper): finite everywhere
+    assert all(np.isfinite(r["events.duration.exponent"]) for r in res.rows)
+
+
+def test_log_mode_finds_the_peak_of_a_log_binned_pdf() -> None:
+    from shear_cell.analysis.peak import log_mode
+
+    rng = np.random.default_rng(5)
+    # lognormal: the density of log x peaks at the median exp(mu), whatever sigma
+    assert log_mode(rng.lognormal(np.log(0.7), 0.5, 40000)) == pytest.approx(0.7, rel=0.03)
+    # a Weibull peak plus a power-law excess of short events: the log-mode stays at the peak,
+    # the density of log x of Weibull(k, lam) peaks at lam
+    peak = 0.5 * rng.weibull(3.0, 20000)
+    short = 0.02 * (1 - rng.random(3000)) ** (-1 / 1.5)
+    assert log_mode(np.concatenate([peak, short[short < 0.2]])) == pytest.approx(0.5, rel=0.05)

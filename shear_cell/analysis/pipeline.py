@@ -25,6 +25,7 @@ import numpy as np
 from shear_cell.analysis.autocorrelation import AutocorrelationFit, autocorrelation, fit_exponential_decay
 from shear_cell.analysis.friction_fit import BinnedMeans, FrictionFit, fit_friction
 from shear_cell.analysis.options import AnalysisOptions
+from shear_cell.analysis.peak import log_mode
 from shear_cell.analysis.powerlaw import PowerLawFit, fit_power_law
 from shear_cell.analysis.spectrum import SpectrumFit, angle_spectrum, fit_ou_spectrum
 from shear_cell.analysis.sum_variable import SumVariable, sum_variable
@@ -130,6 +131,8 @@ class EventStatistics:
     density: np.ndarray
     power_law: PowerLawFit | None
     weibull: WeibullFit | None
+    log_mode: float = float("nan")
+    """Peak of the log-binned PDF (mode of log x), see :func:`shear_cell.analysis.peak.log_mode`."""
 
 
 @dataclass(frozen=True)
@@ -221,6 +224,7 @@ class AnalysisResults:
                 out[f"events.{name}.lr_vs_{c.alternative}_p"] = c.p
             out[f"events.{name}.peak_mode"] = wb.mode if wb else nan
             out[f"events.{name}.peak_mean"] = wb.mean if wb else nan
+            out[f"events.{name}.log_mode"] = st.log_mode if st else nan
             out[f"events.{name}.weibull_shape"] = wb.shape if wb else nan
             arr = self.events.duration if name == "duration" else self.events.size
             out[f"events.{name}.mean"] = float(arr.mean()) if arr.size else nan
@@ -327,7 +331,12 @@ def _event_stats(x: np.ndarray, opts: AnalysisOptions, label: str, notes: list[s
         wb = fit_weibull(x, lower=opts.weibull_lower)
     except AnalysisError as err:
         notes.append(f"{label} Weibull: {err}")
-    return EventStatistics(edges, dens, pl, wb)
+    try:
+        lm = log_mode(x)
+    except AnalysisError as err:
+        notes.append(f"{label} log-mode: {err}")
+        lm = float("nan")
+    return EventStatistics(edges, dens, pl, wb, lm)
 
 
 def _flatten_scene(scene: Any, seed: int | None) -> dict[str, Any]:

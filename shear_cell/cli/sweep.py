@@ -18,6 +18,8 @@ def register(sub: argparse._SubParsersAction) -> None:  # noqa: SLF001 - argpars
     p.add_argument("--seeds", default="1", help="comma-separated seeds (default: %(default)s)")
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scene parameter for every run (repeatable)")
+    p.add_argument("--analysis-set", dest="analysis", action="append", default=[], metavar="OPTION=VALUE",
+                   help="analysis option for every run, e.g. window=11 (repeatable; see config/analysis.yaml)")
     p.add_argument("--executor", default="local",
                    help="'local' (process pool) or dask://HOST:PORT (default: %(default)s)")
     p.add_argument("--workers", type=int, default=None, help="local pool size (default: cores)")
@@ -28,7 +30,7 @@ def register(sub: argparse._SubParsersAction) -> None:  # noqa: SLF001 - argpars
 def run(args: argparse.Namespace) -> int:
     key, values = parse_vary(args.vary)
     seeds = [int(s) for s in str(args.seeds).split(",") if s.strip()]
-    points = build_points(args.scene, key, values, seeds, args.duration, args.overrides)
+    points = build_points(args.scene, key, values, seeds, args.duration, args.overrides, args.analysis)
     with open_executor(args.executor, workers=args.workers) as ex:
         result = run_sweep(points, ex)
     paths = write_sweep(result, args.out)
