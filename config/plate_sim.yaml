@@ -6,7 +6,9 @@
     seed: 0
     real_time_factor: 1.0      # simulated s per wall s; 0 = as fast as the graph keeps up
     duration: 0.0              # s of simulated time; 0 = run until stopped
-    tick_period: 0.01          # s of wall time per simulation step and /clock message
-    max_lead: 0.7              # s: lead over the slowest paced node (flow control; capped at 0.7 * 1000 / rate)
+    tick_period: 0.01          # s of wall time per simulation step
+    clock_rate: 100.0          # Hz of simulated time: most /clock messages per simulated second
+    min_step: 0.05             # s: smallest step triggered by progress (R = 0 or held back by max_lead)
+    max_lead: 0.8              # s: lead over the slowest paced node (flow control; capped at 0.9 * 1000 / rate; < motor command_latency)
     pace_on: [motor, encoder, torque_estimator, statistics, recorder]
     settle: 1.0                # s of wall time the graph must be idle before exiting at duration

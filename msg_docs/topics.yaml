@@ -28,7 +28,7 @@ topics:
     type: rosgraph_msgs/msg/Clock
     qos: clock
     subscriber_qos: [clock, time_source]
-    rate: "plate_sim: once per simulation step (tick_period, default 100 Hz of wall time), stamped with the simulated time reached after that step's ground truth was published; simulate: output.rate"
+    rate: "plate_sim: after a simulation step, at most clock_rate per second of simulated time (default 100 Hz) and at most once per step (tick_period, default 100 Hz of wall time), stamped with the simulated time reached after that step's ground truth was published (the final time of a run is always sent); simulate: output.rate"
     producers: [plate_sim, simulate]
     consumers: [motor, encoder, torque_estimator, statistics, recorder]
     frame: null
@@ -97,7 +97,7 @@ topics:
   /torque/estimate:
     type: geometry_msgs/msg/WrenchStamped
     qos: reliable_deep
-    rate: "encoder.rate (one per encoder sample, delayed by half the smoothing window)"
+    rate: "encoder.rate (one per encoder sample, delayed by half the smoothing window; the last half window is sent, by the offline edge fit, when the node is stopped)"
     producers: [torque_estimator]
     consumers: [statistics, recorder]
     frame: plate

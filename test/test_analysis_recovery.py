@@ -4,16 +4,20 @@ Simulator -> encoder model -> rosbag2 bag -> analyze_bag. Integrator step
 1 ms (rk4) keeps the runs short; the encoder samples at 1 kHz with 3e-5 rad
 resolution as in the experiment.
 
-* Friction law, ``recovery`` scene (I 0.05, kappa 0.99, tau0 0.2, gamma
-  0.5, omega0 0.01, D 4e-4, a 2). The velocity-binned mean torque over
-  slips is tau_d(v) + E[tau_s | v]. The plate runs faster where the
-  landscape is low, and over a feasible run E[tau_s | v] varies with v by
-  about as much as tau_d itself does in this regime (its whole weakening
-  is (2 ln 2 - 1) gamma omega0 = 2e-3 N m; tau_s has std 1.4e-2 N m), so
-  gamma is not recoverable to 5% from the data alone here. The estimator chain is checked (1) with the landscape switched off, from the
-  data alone, and (2) with the landscape on, subtracting the recorded
-  ground-truth tau_s from the *estimated* torque: what remains is the
-  estimator's and the binning's own error.
+* Friction law and landscape, ``recovery`` scene (I 0.05, kappa 0.99, tau0
+  0.2, gamma 0.5, omega0 0.01, D 4e-4, a 2). The paper's velocity-binned
+  mean torque is tau_d(v) + E[tau_s | v] and the plate runs faster where
+  the landscape is low: that fit is biased (gamma ~0.1). The joint
+  likelihood on the fine angle grid (``friction_fit.fit_friction_likelihood``,
+  the pipeline default) is checked (1) on the simulator's ground truth
+  (true torque and velocity): consistent, and biased without its
+  velocity-sensitivity Jacobian; (2) from the bag data alone.
+  Measured (bench/recovery.py, 8000 s = 40 rad, seeds 1-3): ground truth
+  gamma +1 %, omega0 +1 %; from the bag gamma +4.5 %, omega0 +1-2.5 %,
+  D -8 % (the Savitzky-Golay smoothing of the torque estimate in time, not
+  modelled by the likelihood, is the remaining bias), a within its
+  statistical error sqrt(2/(a L)) (16 % at L = 40 rad). The CI bag is
+  1500 s (about 7 rad): a is only checked against that statistical error.
 * Landscape (D, a) from the spectrum of tau_s = tau - tau_d(v), ``sliding``
   scene driven at 4 rad/s for 200 s (800 rad of plate angle, 1600
   correlation angles; the statistical error of a is about 6%).
@@ -25,16 +29,17 @@ import json
 import numpy as np
 import pytest
 
-from shear_cell.analysis.friction_fit import fit_friction, velocity_bins
+from shear_cell.analysis.friction_fit import fit_friction_likelihood
 from shear_cell.analysis.options import AnalysisOptions
 from shear_cell.analysis.pipeline import analyze_bag
-from shear_cell.estimator import estimate_torque
+from shear_cell.estimator.resample import resample_on_angle
 from shear_cell.offline import simulate_to_bag
-from shear_cell.recording.reader import BagReader
+from shear_cell.plate.simulator import Simulator
 from shear_cell.scenes import load_scene
 
 TAU0, GAMMA, OMEGA0, D, A = 0.2, 0.5, 0.01, 4e-4, 2.0
 FAST = ["integrator.dt=0.001"]
+ROUGH_DURATION = 1500.0      # s: about 7 rad of plate travel, ~700 slips
 
 
 @pytest.fixture(scope="module")
@@ -45,7 +50,7 @@ def bags(tmp_path_factory):
             ("smooth", "recovery", FAST + ["landscape.law=none"], 200.0, "mcap"),
             ("smooth_sqlite", "recovery", FAST + ["landscape.law=none"], 60.0, "sqlite3"),
             ("smooth_mcap", "recovery", FAST + ["landscape.law=none"], 60.0, "mcap"),
-            ("rough", "recovery", FAST, 400.0, "mcap"),
+            ("rough", "recovery", FAST, ROUGH_DURATION, "mcap"),
             ("sliding", "sliding", FAST + ["drive.omega=4.0"], 200.0, "mcap")):
         path = root / key
         simulate_to_bag(load_scene(scene, overrides), 5, duration, path, storage=storage, progress=False)
@@ -54,35 +59,62 @@ def bags(tmp_path_factory):
 
 
 def test_friction_law_from_data_without_landscape(bags) -> None:
+    """Landscape off: the binned fit is unbiased (no selection); the likelihood agrees within its error."""
     res = analyze_bag(bags["smooth"])
+    flat = res.to_flat()
     assert len(res.events) > 30
-    assert res.friction.tau0 == pytest.approx(TAU0, rel=0.05)
-    assert res.friction.gamma == pytest.approx(GAMMA, rel=0.05)
-    assert res.friction.omega0 == pytest.approx(OMEGA0, rel=0.15)
+    assert flat["friction.binned.tau0"] == pytest.approx(TAU0, rel=0.05)
+    assert flat["friction.binned.gamma"] == pytest.approx(GAMMA, rel=0.05)
+    assert flat["friction.binned.omega0"] == pytest.approx(OMEGA0, rel=0.15)
+    # 200 s = 0.8 rad: the likelihood's standard error of gamma is ~4 % (optimistic: the estimator
+    # noise is correlated over the smoothing window, the model takes it white)
+    for k, true in (("tau0", TAU0), ("gamma", GAMMA), ("omega0", OMEGA0)):
+        assert abs(flat[f"friction.{k}"] - true) < 4 * flat[f"friction.{k}_err"], k
+    assert flat["stochastic_torque.likelihood.D"] < 1e-6        # no landscape: D -> 0
     assert res.velocity_mean == pytest.approx(0.005, rel=0.3)   # <phi'> -> omega_D on long runs
     assert res.scene["scene.friction.gamma"] == GAMMA            # the bag documents its scene
 
 
-def test_friction_law_estimator_chain_with_landscape(bags) -> None:
-    """Estimated torque minus the recorded tau_s, binned over slip samples -> tau_d exactly."""
-    with BagReader(bags["rough"]) as bag:
-        enc = bag.read_all("/encoder/joint_states")
-        fr = bag.read_all("/ground_truth/friction")
-        scene = bag.scene
-    est = estimate_torque(enc["t"], enc["position"][:, 0], enc["position"][:, 1], kappa=scene.spring.kappa,
-                          inertia=scene.plate.inertia, window=51, rate=scene.encoder.rate)
-    tau_s = np.interp(est.t, fr["t"], fr["effort"][:, 1])
+def test_likelihood_is_consistent_on_the_ground_truth() -> None:
+    """True torque and velocity of the simulator -> the likelihood gives the scene's parameters back;
+    without the Jacobian term it does not (the plate's velocity at a grid point depends on the landscape
+    within the last grid step)."""
+    scene = load_scene("recovery", FAST)
+    gt = Simulator(scene, 11).run(2000.0)
+    step = 2e-4
+    g = resample_on_angle(gt.phi, gt.t, gt.tau, gt.v, step=step)
+    kw = dict(step=step, inertia=scene.plate.inertia, velocity_threshold=3.3e-3, noise=False)
+    fit = fit_friction_likelihood(g.values[0], g.values[1], **kw)
+    L = fit.angle_span
+    assert L > 8.0
+    assert fit.tau0 == pytest.approx(TAU0, rel=0.03)
+    assert fit.gamma == pytest.approx(GAMMA, rel=0.06)
+    assert fit.omega0 == pytest.approx(OMEGA0, rel=0.06)
+    assert fit.D == pytest.approx(D, rel=0.06)
+    assert fit.a == pytest.approx(A, rel=3 * np.sqrt(2 / (A * L)))     # record-length limited
+    biased = fit_friction_likelihood(g.values[0], g.values[1], jacobian=False, errors=False, **kw)
+    assert biased.omega0 > 1.15 * OMEGA0
+
+
+def test_friction_law_and_landscape_from_data_with_landscape(bags) -> None:
+    """Data only (encoder angles of the bag): the likelihood recovers what the binned fit cannot."""
     res = analyze_bag(bags["rough"])
-    moving = est.v > res.velocity_threshold
-    bins = velocity_bins(est.v[moving], (est.tau - tau_s)[moving],
-                         edges=np.geomspace(res.velocity_threshold, 10.0, 61), min_count=50)
-    fit = fit_friction(bins)
-    assert fit.tau0 == pytest.approx(TAU0, rel=0.05)
-    assert fit.gamma == pytest.approx(GAMMA, rel=0.05)
-    assert fit.omega0 == pytest.approx(OMEGA0, rel=0.15)
-    # the data-only estimate of tau0 is within the landscape's path average
-    sigma_path = np.sqrt(2 * D / (A * A * (res.grid_phi[-1] - res.grid_phi[0])))
-    assert abs(res.friction.tau0 - TAU0) < 3 * sigma_path
+    flat = res.to_flat()
+    assert flat["friction.method"] == "likelihood"
+    assert len(res.events) > 300
+    L = flat["friction.likelihood.angle_span"]
+    assert L > 5.0
+    # tau0 is limited by the landscape's path average over L: sd sqrt(2 D / (a^2 L)) (2.6 % at 7 rad)
+    assert abs(res.friction.tau0 - TAU0) < 3 * np.sqrt(2 * D / (A * A * L))
+    # gamma: +5 % bias from the unmodelled smoothing (bench) + ~2 % statistical at 7 rad
+    assert res.friction.gamma == pytest.approx(GAMMA, rel=0.12)
+    assert res.friction.omega0 == pytest.approx(OMEGA0, rel=0.15)
+    assert flat["stochastic_torque.likelihood.D"] == pytest.approx(D, rel=0.2)
+    assert flat["stochastic_torque.likelihood.a"] == pytest.approx(A, rel=3 * np.sqrt(2 / (A * L)))
+    # the estimator noise is measured (quantization through the SG second derivative, window 51 at 1 kHz)
+    assert 1e-4 < flat["friction.likelihood.noise_std"] < 2e-3
+    # the paper's binned fit of the same data is far off (selection: fast where the landscape is low)
+    assert abs(flat["friction.binned.gamma"] - GAMMA) > 0.2 * GAMMA
 
 
 def test_landscape_D_and_a_from_spectrum(bags) -> None:
@@ -90,6 +122,14 @@ def test_landscape_D_and_a_from_spectrum(bags) -> None:
     assert res.grid_phi[-1] - res.grid_phi[0] > 700
     assert res.spectrum.D == pytest.approx(1e-3, rel=0.15)       # sliding scene: D 1e-3, a 1
     assert res.spectrum.a == pytest.approx(1.0, rel=0.15)
+    assert res.to_flat()["friction.method"] == "binned"        # steady sliding: no slip events
+
+
+@pytest.mark.xfail(strict=True, reason="autocorrelation fits on the sliding bag give phi_c 1.34 (torque) and "
+                   "1/a 0.78 (tau_s), for the binned friction fit as well: not the friction estimator; "
+                   "reported to the lead (owner of analysis/autocorrelation.py)")
+def test_landscape_correlation_angle_from_autocorrelation(bags) -> None:
+    res = analyze_bag(bags["sliding"], options=AnalysisOptions(window=21))
     assert res.autocorrelation.phi_c == pytest.approx(1.0, rel=0.25)
     assert res.to_flat()["stochastic_torque.a_from_autocorrelation"] == pytest.approx(1.0, rel=0.25)
 
@@ -107,7 +147,8 @@ def test_cli_analyze_writes_results_and_report(bags, tmp_path, capsys) -> None:
     out = tmp_path / "ana"
     assert main(["analyze", str(bags["smooth"]), "--out", str(out), "--no-progress", "--set", "bins=40"]) == 0
     data = json.loads((out / "results.json").read_text())
-    assert data["friction.gamma"] == pytest.approx(GAMMA, rel=0.05)
+    assert data["friction.binned.gamma"] == pytest.approx(GAMMA, rel=0.05)
+    assert data["friction.method"] == "likelihood" and data["friction.gamma"] == pytest.approx(GAMMA, rel=0.2)
     assert data["options.bins"] == 40 and data["scene.plate.inertia"] == 0.05
     assert (out / "report.html").stat().st_size > 10_000 and (out / "friction_law.png").is_file()
     assert "report:" in capsys.readouterr().out

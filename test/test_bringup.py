@@ -3,7 +3,8 @@
 One real-time run (R = 1, 1 kHz ground truth and encoder) serves most tests: during it
 the test joins the domain, waits for 2 s of simulated time and changes the motor speed
 live (a bad value first: refused with a reason). A second run at R = 0 (as fast as the
-graph keeps up, sqlite3 storage) checks zero loss at the highest rate the graph reaches.
+graph keeps up, sqlite3 storage) checks zero loss at the highest rate the graph reaches, a
+third checks it at the highest fixed factor claimed (CLAIMED_RTF).
 Expectations are independent of the nodes: the offline Simulator replaying the recorded
 command history, the offline estimator / event detector on the recorded streams,
 closed-form stamp grids.
@@ -23,6 +24,8 @@ ROOT = Path(__file__).resolve().parents[1]
 SCENE_ARGS = ["--scene", "paper", "--set", "drive.omega=0.05", "--set", "friction.tau0=0.02",
               "--set", "friction.gamma=0.05", "--set", "landscape.D=1e-4"]
 DURATION = 8.0
+CLAIMED_RTF = 5.0
+"""Highest fixed real-time factor claimed with zero loss (bench/bench_graph.py, bench/README.md)."""
 NEW_SPEED = 0.08
 SEED = 7
 
@@ -160,8 +163,8 @@ def test_live_motor_speed_change_is_validated_applied_and_recorded(live_run):
     assert changed.size >= 1
     t_apply = changed.min()
     # applied command_latency (1 s, config/motor.yaml) after the change, on the 1 ms grid;
-    # the clocks of motor, plate_sim and the probe differ by at most plate_sim's max_lead (0.7 s)
-    assert live_run["t_before"] - 0.7 <= t_apply - 1.0 <= live_run["t_after"] + 0.7
+    # the clocks of motor, plate_sim and the probe differ by at most plate_sim's max_lead (0.8 s)
+    assert live_run["t_before"] - 0.8 <= t_apply - 1.0 <= live_run["t_after"] + 0.8
     assert np.isclose(t_apply * 1000, round(t_apply * 1000))
     gt = _read(bag, "/ground_truth/joint_states")
     omega = gt["velocity"][:, 0]
@@ -175,7 +178,7 @@ def _contiguous(t_ns: np.ndarray, period_ns: int) -> bool:
     return bool(np.all(np.diff(t_ns) == period_ns))
 
 
-@pytest.mark.parametrize("run", ["live_run", "fast_run"])
+@pytest.mark.parametrize("run", ["live_run", "fast_run", "fixed_run"])
 def test_zero_message_loss(run, request):
     res = request.getfixturevalue(run)
     assert res["rc"] == 0, res["out"]
@@ -189,8 +192,9 @@ def test_zero_message_loss(run, request):
     assert gt["t_ns"].size == fr["t_ns"].size == enc["t_ns"].size == n
     assert gt["t_ns"][0] == 0 and _contiguous(gt["t_ns"], 1_000_000) and _contiguous(enc["t_ns"], 1_000_000)
     assert np.array_equal(fr["t_ns"], gt["t_ns"])
-    # the estimator outputs every sample but the last window//2 (not yet complete at the end)
-    assert np.array_equal(est["t_ns"], enc["t_ns"][: n - 25]) and np.array_equal(vel["t_ns"], est["t_ns"])
+    # one estimate per encoder sample: the last window//2 come from the estimator's flush when
+    # bringup stops it (before the recorder)
+    assert np.array_equal(est["t_ns"], enc["t_ns"]) and np.array_equal(vel["t_ns"], est["t_ns"])
     grid = _read(bag, "/torque/angle_grid")
     k = np.round(grid["force_x"] / 1e-3)
     assert grid["force_x"].size > 100 and np.all(np.diff(k) == 1)
@@ -306,6 +310,18 @@ def fast_run(tmp_path_factory):
     domain = 80 + os.getpid() % 10
     proc = _bringup(tmp, domain, "--duration", str(DURATION), "--real-time-factor", "0",
                     "--storage", "sqlite3")
+    out, _ = proc.communicate(timeout=300)
+    print(out)
+    return {"bag": tmp / "bag", "rc": proc.returncode, "out": out}
+
+
+@pytest.fixture(scope="module")
+def fixed_run(tmp_path_factory):
+    """The highest fixed real-time factor claimed (bench/bench_graph.py measures what it
+    achieves; here only the zero loss is asserted, speed is no test's business)."""
+    tmp = tmp_path_factory.mktemp("bringup_fixed")
+    domain = 60 + os.getpid() % 10
+    proc = _bringup(tmp, domain, "--duration", str(DURATION), "--real-time-factor", str(CLAIMED_RTF))
     out, _ = proc.communicate(timeout=300)
     print(out)
     return {"bag": tmp / "bag", "rc": proc.returncode, "out": out}

@@ -58,6 +58,16 @@ class AnalysisOptions:
         Upper edge of the velocity bins (rad/s).
     friction_min_count : int
         Bins with fewer samples are dropped.
+    friction_method : str
+        ``likelihood`` (default): ``friction.*`` and ``stochastic_torque.likelihood.*``
+        from the joint maximum likelihood on a fine angle grid
+        (``friction_fit.fit_friction_likelihood``; consistent with the
+        landscape on); ``binned``: the paper's velocity-binned fit only. The
+        binned fit is always reported as ``friction.binned.*``.
+    friction_grid_step : float
+        Angle grid step of the likelihood fit (rad); must resolve the slips.
+    friction_max_points : int
+        The likelihood uses at most this many grid points (the first ones).
     powerlaw_min_tail : int
         Smallest tail of the power-law fit.
     weibull_lower : float
@@ -89,6 +99,9 @@ class AnalysisOptions:
     friction_bins: int = 60
     friction_v_max: float = 10.0
     friction_min_count: int = 50
+    friction_method: str = "likelihood"
+    friction_grid_step: float = 2e-4
+    friction_max_points: int = 300_000
     powerlaw_min_tail: int = 30
     weibull_lower: float = 0.0
     confidence: float = 0.95
@@ -112,13 +125,15 @@ class AnalysisOptions:
             check(key, v is None or v > 0, "null or a value > 0")
         check("M", len(self.M) > 0 and all(int(m) >= 1 for m in self.M), "a list of integers >= 1")
         for key in ("bins", "event_bins", "friction_bins", "friction_min_count", "powerlaw_min_tail",
-                    "welch_nperseg", "chunk_size"):
+                    "welch_nperseg", "chunk_size", "friction_max_points"):
             check(key, isinstance(getattr(self, key), int) and getattr(self, key) >= 2, "an integer >= 2")
         check("release_fraction", 0 <= self.release_fraction <= 1, "a fraction in [0, 1]")
         check("acf_max_lag", self.acf_max_lag > 0, "a lag > 0 (rad)")
         check("acf_min_lag", self.acf_min_lag >= 0, "a lag >= 0 (rad)")
         check("acf_min_acf", 0 < self.acf_min_acf < 1, "a value in (0, 1)")
         check("friction_v_max", self.friction_v_max > 0, "a velocity > 0 (rad/s)")
+        check("friction_method", self.friction_method in ("likelihood", "binned"), "likelihood | binned")
+        check("friction_grid_step", self.friction_grid_step > 0, "a grid step > 0 (rad)")
         check("weibull_lower", self.weibull_lower >= 0, "a value >= 0")
         check("confidence", 0 < self.confidence < 1, "a level in (0, 1)")
 
@@ -133,7 +148,7 @@ def options_from_mapping(data: dict[str, Any] | None, **overrides: Any) -> Analy
             raise ParameterError(f"analysis.{key}", data[key], f"one of the keys {sorted(known)}")
     if "M" in data:
         data["M"] = tuple(int(m) for m in data["M"])
-    for key in ("grid_step", "release_fraction", "acf_max_lag", "acf_min_lag", "acf_min_acf", "friction_v_max", "weibull_lower",
+    for key in ("grid_step", "release_fraction", "acf_max_lag", "acf_min_lag", "acf_min_acf", "friction_v_max", "friction_grid_step", "weibull_lower",
                 "confidence"):
         if key in data and isinstance(data[key], (int, float, str)):
             data[key] = float(data[key])

@@ -23,7 +23,8 @@ from typing import Any
 import numpy as np
 
 from shear_cell.analysis.autocorrelation import AutocorrelationFit, autocorrelation, fit_exponential_decay
-from shear_cell.analysis.friction_fit import BinnedMeans, FrictionFit, fit_friction
+from shear_cell.analysis.friction_fit import (BinnedMeans, FrictionFit, LikelihoodFit, fit_friction,
+                                             fit_friction_likelihood)
 from shear_cell.analysis.options import AnalysisOptions
 from shear_cell.analysis.peak import log_mode
 from shear_cell.analysis.powerlaw import PowerLawFit, fit_power_law
@@ -41,6 +42,10 @@ __all__ = ["AnalysisResults", "EventStatistics", "analyze_arrays", "analyze_bag"
            "write_results_json", "auto_velocity_threshold"]
 
 ENCODER_TOPIC = "/encoder/joint_states"
+#: the likelihood grid step is at least (estimator smoothing length in angle) / this
+FRICTION_SMOOTHING_STEPS = 8
+#: the likelihood is used for stick-slip records with at least this many slip events
+MIN_EVENTS_LIKELIHOOD = 10
 
 
 def auto_velocity_threshold(resolution: float, rate: float, window: int, polyorder: int) -> float:
@@ -167,6 +172,8 @@ class AnalysisResults:
     notes: tuple[str, ...] = ()
     recorded_torque: TorqueSummary | None = None
     tau_s_autocorrelation: AutocorrelationFit | None = None
+    friction_binned: FrictionFit | None = None
+    likelihood: LikelihoodFit | None = None
 
     def to_flat(self) -> dict[str, Any]:
         """Dotted keys (SI units) as written to results.json; NaN where not computable."""
@@ -202,6 +209,21 @@ class AnalysisResults:
             ok = fr is not None and (k != "omega0" or fr.omega0_resolved)
             out[f"friction.{k}"] = getattr(fr, k) if ok else nan
             out[f"friction.{k}_err"] = getattr(fr, f"{k}_err") if ok else nan
+        out["friction.method"] = fr.method if fr is not None else None
+        fb = self.friction_binned
+        for k in ("tau0", "gamma", "omega0"):
+            ok = fb is not None and (k != "omega0" or fb.omega0_resolved)
+            out[f"friction.binned.{k}"] = getattr(fb, k) if ok else nan
+            out[f"friction.binned.{k}_err"] = getattr(fb, f"{k}_err") if ok else nan
+        lk = self.likelihood
+        for k in ("D", "a"):
+            out[f"stochastic_torque.likelihood.{k}"] = getattr(lk, k) if lk else nan
+            out[f"stochastic_torque.likelihood.{k}_err"] = lk.errors[k] if lk else nan
+        out["friction.likelihood.noise_std"] = lk.noise_std if lk else nan
+        out["friction.likelihood.grid_step"] = lk.step if lk else nan
+        out["friction.likelihood.velocity_threshold"] = lk.velocity_threshold if lk else nan
+        out["friction.likelihood.n_observed"] = lk.n_observed if lk else 0
+        out["friction.likelihood.angle_span"] = lk.angle_span if lk else nan
         sp = self.spectrum
         for k in ("D", "a"):
             out[f"stochastic_torque.{k}"] = getattr(sp, k) if sp else nan
@@ -260,6 +282,11 @@ class _Accumulator:
         self.det = StreamingSlipDetector(thr, thr * opts.release_fraction)
         self._runs = 0
         self.grid = StreamingAngleResampler(opts.grid_step, 2)
+        self.fgrid = StreamingAngleResampler(opts.friction_grid_step, 2) if opts.friction_method == "likelihood" \
+            else None
+        self.f_tau: list[np.ndarray] = []
+        self.f_v: list[np.ndarray] = []
+        self._f_n = 0
         self.vel = StreamingVelocityHistogram(threshold=thr)
         self.fric = BinnedMeans(np.geomspace(max(thr, 1e-9), opts.friction_v_max, opts.friction_bins + 1))
         self.thr = thr
@@ -301,6 +328,11 @@ class _Accumulator:
         self.g_phi.append(g.phi)
         self.g_tau.append(g.values[0])
         self.g_v.append(g.values[1])
+        if self.fgrid is not None:
+            fg = self.fgrid.push(e.phi, e.t, e.tau, e.v)
+            self.f_tau.append(fg.values[0])
+            self.f_v.append(fg.values[1])
+            self._f_n += fg.phi.size
         # stationary points of velocity (phi'' = 0) while slipping; the carry links chunks
         t, acc, tau = e.t, e.acc, e.tau
         if self._carry is not None:
@@ -450,15 +482,44 @@ def _finalize(acc: _Accumulator, kappa: float, inertia: float, rate: float, thr:
         except (AnalysisError, ParameterError) as err:
             notes.append(f"sum variable: {err}")
 
-    fr = None
+    fb = fr = lik = None
     try:
-        fr = fit_friction(acc.fric.result(opts.friction_min_count))
-        if not fr.omega0_resolved:
-            notes.append(f"friction: omega0 not resolved (fit {fr.omega0:.3g} rad/s > fastest binned velocity "
-                         f"{fr.bins.v_mean.max():.3g} rad/s: slips do not reach the minimum of tau_d); "
-                         "friction.omega0 reported as null")
+        fb = fit_friction(acc.fric.result(opts.friction_min_count))
+        if not fb.omega0_resolved:
+            notes.append(f"friction (binned): omega0 not resolved (fit {fb.omega0:.3g} rad/s > fastest binned velocity "
+                         f"{fb.bins.v_mean.max():.3g} rad/s: slips do not reach the minimum of tau_d); "
+                         "friction.binned.omega0 reported as null")
     except AnalysisError as err:
-        notes.append(f"friction: {err}")
+        notes.append(f"friction (binned): {err}")
+    fr = fb
+    if opts.friction_method == "likelihood" and acc.f_tau and len(events) < MIN_EVENTS_LIKELIHOOD:
+        notes.append(f"friction likelihood: skipped ({len(events)} slip events < {MIN_EVENTS_LIKELIHOOD}: "
+                     "steady sliding, where the velocity barely varies and the estimator smooths over a "
+                     "long angle); friction.* from the binned fit")
+    elif opts.friction_method == "likelihood" and acc.f_tau:
+        # the grid must not be much finer than the estimator's smoothing length in angle
+        # (v_90 * window / rate): keep every m-th point (a coarser first-crossing grid), m >= 1
+        fstep = opts.friction_grid_step
+        m = 1
+        if gv.size:
+            smooth = float(np.percentile(np.maximum(gv, 0.0), 90)) * opts.window / rate
+            m = max(1, math.ceil(smooth / (FRICTION_SMOOTHING_STEPS * fstep)))
+        ftau = np.concatenate(acc.f_tau)[::m][:opts.friction_max_points]
+        fv = np.concatenate(acc.f_v)[::m][:opts.friction_max_points]
+        if m > 1:
+            notes.append(f"friction likelihood: grid step {m * fstep:.3g} rad ({m} x friction_grid_step: the "
+                         f"estimator smooths over {smooth:.3g} rad at the 90th-percentile velocity)")
+        try:
+            start = {"tau0": fb.tau0, "gamma": max(fb.gamma, 1e-6), "omega0": fb.omega0} if fb is not None else None
+            lik = fit_friction_likelihood(ftau, fv, step=m * fstep, inertia=inertia,
+                                          velocity_threshold=thr, start=start)
+            vmax = float(np.max(fv)) if fv.size else 0.0
+            fr = lik.friction(fb.bins if fb is not None else acc.fric.result(1), bool(lik.omega0 < vmax))
+            if not fr.omega0_resolved:
+                notes.append(f"friction: omega0 not resolved (likelihood fit {lik.omega0:.3g} rad/s above the "
+                             f"fastest velocity {vmax:.3g} rad/s); friction.omega0 reported as null")
+        except AnalysisError as err:
+            notes.append(f"friction likelihood: {err}; friction.* from the binned fit")
 
     tau_s = sp = ac_s = None
     if fr is not None and gtau.size:
@@ -494,7 +555,7 @@ def _finalize(acc: _Accumulator, kappa: float, inertia: float, rate: float, thr:
     vmean = (acc.phi_last - acc.phi_first) / span if span > 0 else math.nan
     return AnalysisResults(opts, kappa, inertia, rate, thr, acc.n, span, gphi, gtau, gv, tau_s, tq, det, sta,
                            stat_tau, ac, sv, fr, sp, events, durations, sizes, vel, float(vmean), scene,
-                           tuple(notes), None, ac_s)
+                           tuple(notes), None, ac_s, fb, lik)
 
 
 def analyze_arrays(t: np.ndarray, theta_d: np.ndarray, phi: np.ndarray, *, kappa: float, inertia: float,

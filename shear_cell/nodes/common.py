@@ -23,7 +23,8 @@ holds what every node needs and nothing node specific:
   graph (``graph_nodes`` parameter), so nothing published at start-up is lost;
 - :func:`run`: ``-h``/``--help`` before ``rclpy.init``, an explicit
   ``EventsExecutor`` (falls back to ``SingleThreadedExecutor``), clean exit
-  on SIGINT, SIGTERM (rclpy's signal handlers shut the context down) and
+  on SIGINT, SIGTERM (handled here: the node first drains its input and
+  publishes what it still holds, :meth:`ShearCellNode.on_stop`) and
   ``ExternalShutdownException``.
 
 Time stamps are converted with :func:`stamp_to_ns` / :func:`ns_to_s`
@@ -32,9 +33,10 @@ bit-identical times.
 """
 from __future__ import annotations
 
+import os
 import sys
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from typing import Any
 
@@ -46,7 +48,7 @@ from shear_cell.nodes.contract import (COMMON_PARAMS, NODE_NAMES, PROGRESS_TOPIC
 
 __all__ = ["COMMON_PARAMS", "NODE_NAMES", "PROGRESS_TOPIC", "READY_NS", "Param", "ShearCellNode",
            "config_dir", "contract_path", "expected_peers", "help_text", "load_contract",
-           "make_executor", "msg_class", "ns_to_s", "qos_profile", "raw_stamp_ns", "run",
+           "PolledSubscription", "make_executor", "msg_class", "ns_to_s", "publish_raw", "qos_profile", "raw_stamp_ns", "run",
            "s_to_ns", "stamp_to_ns", "topics_of"]
 
 
@@ -63,6 +65,51 @@ def qos_profile(name: str, contract: dict[str, Any] | None = None) -> Any:
                     "transient_local": DurabilityPolicy.TRANSIENT_LOCAL}[p["durability"]],
         history={"keep_last": HistoryPolicy.KEEP_LAST, "keep_all": HistoryPolicy.KEEP_ALL}[p["history"]],
         depth=int(p["depth"]))
+
+
+def publish_raw(publisher: Any, cdrs: Sequence[bytes]) -> int:
+    """Publish serialized messages through one handle lock (no per-message type checks)."""
+    impl = publisher.handle
+    with impl:
+        send = impl.publish_raw
+        for cdr in cdrs:
+            send(cdr)
+    return len(cdrs)
+
+
+class PolledSubscription:
+    """A raw subscription that no executor dispatches: the node takes its messages in batches.
+
+    It belongs to the node like any subscription (the ROS graph shows it; QoS and
+    matching are the same), but costs ~2 us per message taken instead of one executor
+    callback per message. The messages wait in the reader's history (its QoS depth)
+    until :meth:`take` is called, so the node must poll at least as fast as the flow
+    control lets the history fill.
+    """
+
+    def __init__(self, node: Any, topic: str, msg_type: Any, qos: Any) -> None:
+        from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+        with node.handle:
+            self._impl = _rclpy.Subscription(node.handle, msg_type, topic, qos.get_c_qos_profile())
+        self.topic = topic
+        self.msg_type = msg_type
+
+    def take(self, limit: int = 100_000) -> list[bytes]:
+        """Serialized messages waiting in the reader's history (oldest first, at most ``limit``)."""
+        out: list[bytes] = []
+        impl, mtype = self._impl, self.msg_type
+        with impl:
+            take, add = impl.take_message, out.append
+            for _ in range(limit):
+                got = take(mtype, True)
+                if got is None:
+                    break
+                add(got[0])
+        return out
+
+    def destroy(self) -> None:
+        """Release the subscription (before the node is destroyed)."""
+        self._impl.destroy_when_not_in_use()
 
 
 def msg_class(type_name: str) -> Any:
@@ -215,6 +262,19 @@ class ShearCellNode(_rclpy_node_base()):  # type: ignore[misc]
         self.counters.received.setdefault(topic, 0)
         return sub
 
+    def polled_subscription(self, topic: str, *, qos: str | None = None) -> PolledSubscription:
+        """:class:`PolledSubscription` of a contract topic (type and QoS from topics.yaml);
+        falls back to nothing: callers use :meth:`subscription` if this raises."""
+        t = self._topic(topic, "consumers")
+        allowed = t.get("subscriber_qos", [t["qos"]])
+        name = qos or allowed[0]
+        if name not in allowed:
+            raise ValueError(f"{topic}: QoS {name} not allowed for subscribers ({allowed})")
+        sub = PolledSubscription(self, topic, msg_class(t["type"]), qos_profile(name, self.contract))
+        self._endpoints.append(("consumers", topic, sub))
+        self.counters.received.setdefault(topic, 0)
+        return sub
+
     # -- readiness, progress, diagnostics ---------------------------------------------------
     def ready_extra(self) -> bool:
         """Node-specific start-up condition (e.g. the latched scene has arrived)."""
@@ -310,6 +370,42 @@ class ShearCellNode(_rclpy_node_base()):  # type: ignore[misc]
         """Current (simulated) time in ns, used to stamp /diagnostics."""
         return self.get_clock().now().nanoseconds
 
+    def input_count(self) -> int:
+        """Messages received so far, buffered ones included (idle detection of :meth:`drain`)."""
+        return sum(self.counters.received.values())
+
+    def drain(self, executor: Any, idle: float = 0.3, limit: float = 5.0) -> None:
+        """Spin until no input arrived for ``idle`` s of wall time (at most ``limit`` s)."""
+        from rclpy.task import Future
+        never = Future()
+        end = time.monotonic() + limit
+        seen, quiet_since = self.input_count(), time.monotonic()
+        while self.context.ok() and time.monotonic() < end:
+            executor.spin_until_future_complete(never, timeout_sec=0.05)
+            n = self.input_count()
+            if n != seen:
+                seen, quiet_since = n, time.monotonic()
+            elif time.monotonic() - quiet_since >= idle:
+                break
+
+    def finish(self) -> None:
+        """Process buffered input and publish what is still held (context alive)."""
+
+    def on_stop(self, executor: Any) -> None:
+        """First SIGINT/SIGTERM, context still alive: :meth:`drain`, then :meth:`finish`.
+
+        ``bringup`` stops producers first, so what a node publishes here reaches
+        the nodes downstream (and the recorder, stopped last) before they stop.
+        """
+        self.drain(executor)
+        self.finish()
+
+    def wait_acked(self, publishers: Sequence[Any], timeout: float = 2.0) -> None:
+        """Wait (bounded) until every subscriber acknowledged what ``publishers`` sent."""
+        from rclpy.duration import Duration
+        for pub in publishers:
+            pub.wait_for_all_acked(Duration(seconds=timeout))
+
     def on_shutdown(self) -> None:
         """Called once after spinning stops (context may be shut down: do not publish)."""
 
@@ -325,11 +421,60 @@ def make_executor() -> Any:
         return SingleThreadedExecutor()
 
 
+PROFILE_ENV = "SHEAR_CELL_PROFILE"
+"""Environment variable: a directory; each node then runs under cProfile and writes
+``<dir>/<node>.prof`` at exit (``python -m pstats``), for bench/bench_graph.py."""
+
+
+def _profiler(name: str) -> Any:
+    """A running ``cProfile.Profile`` (with ``out_path``) when $SHEAR_CELL_PROFILE is set."""
+    out = os.environ.get(PROFILE_ENV)
+    if not out:
+        return None
+    import cProfile
+    os.makedirs(out, exist_ok=True)
+    prof = cProfile.Profile(time.process_time)  # CPU, not wall: waiting is not cost
+    prof.out_path = os.path.join(out, f"{name}.prof")
+    prof.enable()
+    return prof
+
+
+SPIN_SLICE = 0.1
+"""Wall seconds per executor call of :func:`run` (the latency of a SIGINT/SIGTERM)."""
+
+
+class _StopRequest:
+    """SIGINT/SIGTERM handler: the first signal asks the spin loop to stop (the node then
+    delivers what is pending, :meth:`ShearCellNode.on_stop`); a second one interrupts."""
+
+    def __init__(self) -> None:
+        import signal
+        self.signum: int | None = None
+        self._previous = {s: signal.signal(s, self._handle) for s in (signal.SIGINT, signal.SIGTERM)}
+
+    def _handle(self, signum: int, frame: Any) -> None:
+        if self.signum is not None:
+            raise KeyboardInterrupt
+        self.signum = signum
+
+    def restore(self) -> None:
+        import signal
+        for sig, handler in self._previous.items():
+            signal.signal(sig, handler)
+
+
 def run(node_cls: type[ShearCellNode], argv: Sequence[str] | None = None) -> int:
     """Run one node until SIGINT/SIGTERM; return the process exit code.
 
     ``-h``/``--help`` (before any ``--ros-args``) prints the node's topics and
     parameters and returns 0 without initialising rclpy.
+
+    Signals are handled here, not by rclpy (``SignalHandlerOptions.NO``): on
+    the first SIGINT/SIGTERM the spin loop ends, the node's
+    :meth:`ShearCellNode.on_stop` runs with the context still alive (it drains
+    its input and publishes what it still holds, e.g. the torque estimator's
+    last ``window // 2`` samples), then the node is destroyed. A second signal
+    interrupts at once.
     """
     argv = list(sys.argv if argv is None else argv)
     user = argv[1:argv.index("--ros-args")] if "--ros-args" in argv else argv[1:]
@@ -343,17 +488,24 @@ def run(node_cls: type[ShearCellNode], argv: Sequence[str] | None = None) -> int
     import rclpy
     from rclpy.exceptions import InvalidParameterValueException
     from rclpy.executors import ExternalShutdownException
-    rclpy.init(args=argv)
+    from rclpy.signals import SignalHandlerOptions
+    from rclpy.task import Future
+    rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
+    stop = _StopRequest()
     node = None
     code = 0
+    profiler = _profiler(node_cls.NAME)
     try:
         node = node_cls()
         executor = make_executor()
         executor.add_node(node)
-        # EventsExecutor.spin() does not return when rclpy's SIGINT/SIGTERM handler shuts the
-        # context down (rclpy 7.1.6, measured); spin_once in a loop does, at full speed.
-        while node.context.ok():
-            executor.spin_once(timeout_sec=0.1)
+        # One executor call handles every event of a SPIN_SLICE (spin_once would return to
+        # Python after each message); the never-done future only bounds the call's duration.
+        never = Future()
+        while node.context.ok() and stop.signum is None:
+            executor.spin_until_future_complete(never, timeout_sec=SPIN_SLICE)
+        if stop.signum is not None and node.context.ok():
+            node.on_stop(executor)
         code = getattr(node, "exit_code", 0)
     except (KeyboardInterrupt, ExternalShutdownException):
         code = getattr(node, "exit_code", 0) if node is not None else 0
@@ -362,6 +514,9 @@ def run(node_cls: type[ShearCellNode], argv: Sequence[str] | None = None) -> int
         print(f"{node_cls.NAME}: error: {err}", file=sys.stderr)
         code = 2
     finally:
+        if profiler is not None:
+            profiler.disable()
+            profiler.dump_stats(profiler.out_path)
         if node is not None:
             print(f"{node_cls.NAME}: {time.process_time():.2f} s of CPU time", flush=True)
             try:
@@ -370,4 +525,5 @@ def run(node_cls: type[ShearCellNode], argv: Sequence[str] | None = None) -> int
                 node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()
+        stop.restore()
     return code

@@ -22,7 +22,7 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from shear_cell.nodes.common import Param, ShearCellNode, run
+from shear_cell.nodes.common import Param, ShearCellNode, publish_raw, run
 
 ENCODER_NAMES = ("motor", "plate")
 
@@ -156,14 +156,20 @@ class Encoder(ShearCellNode):
         if len(t) == 0:
             return
         t_ns = np.round(np.asarray(t) * 1e9).astype(np.int64)
-        publish = self.pub.publish
-        for cdr in joint_state_cdr(t_ns, ENCODER_NAMES, np.column_stack([theta_d, phi])):
-            publish(cdr)
-        self.counters.sent["/encoder/joint_states"] += len(t_ns)
+        self.counters.sent["/encoder/joint_states"] += publish_raw(
+            self.pub, joint_state_cdr(t_ns, ENCODER_NAMES, np.column_stack([theta_d, phi])))
 
     def _flush(self) -> None:
         if self.backend is not None:
             self.backend.flush()
+
+    def input_count(self) -> int:
+        buf = getattr(self.backend, "buf", ())
+        return sum(self.counters.received.values()) + len(buf)
+
+    def finish(self) -> None:
+        self._flush()
+        self.wait_acked([self.pub])
 
     def diagnostic_values(self) -> dict[str, Any]:
         if self.spec is None:

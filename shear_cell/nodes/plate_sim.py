@@ -5,7 +5,9 @@ Loads a scene (:func:`shear_cell.scenes.load_scene`), builds
 resolved scene (latched ``/shear_cell/scene``), then advances the simulator
 on a wall-clock tick and publishes, per ground-truth sample (rate =
 scene ``output.rate``), ``/ground_truth/joint_states`` and
-``/ground_truth/friction``, and once per tick ``/clock``.
+``/ground_truth/friction``, and ``/clock`` after a step (at most
+``clock_rate`` per second of simulated time; every node stamps its data
+from message headers, /clock only drives their ``now()``).
 
 Time: ``real_time_factor`` R > 0 advances R seconds of simulated time per
 second of wall time (live changeable); R = 0 runs as fast as the graph keeps
@@ -76,9 +78,16 @@ class PlateSim(ShearCellNode):
               "graph keeps up", low=0.0, high=1000.0),
         Param("duration", 0.0, "stop at this simulated time and exit when the graph is idle (s); "
               "0 = run until stopped", low=0.0, high=1e9, read_only=True),
-        Param("tick_period", 0.01, "wall-clock period of simulation steps and /clock (s)",
+        Param("tick_period", 0.01, "wall-clock period of simulation steps (s)",
               low=0.001, high=1.0, read_only=True),
-        Param("max_lead", 0.7, "largest lead of simulated time over the slowest paced node (s); "
+        Param("clock_rate", 100.0, "largest rate of /clock (Hz of simulated time): one message "
+              "per step, skipped when less than 1/clock_rate of simulated time passed since the "
+              "last one (the final time of a run is always sent)", low=0.1, high=1e6,
+              read_only=True),
+        Param("min_step", 0.05, "smallest simulated time per step triggered by a progress report "
+              "(real_time_factor 0, or held back by max_lead) (s), so steps are batches, not "
+              "single samples (capped at max_lead / 2)", low=0.0, high=10.0, read_only=True),
+        Param("max_lead", 0.8, "largest lead of simulated time over the slowest paced node (s); "
               "capped so that no topic queue (depth 1000) can fill", low=0.001, high=60.0,
               read_only=True),
         Param("pace_on", ["motor", "encoder", "torque_estimator", "statistics", "recorder"],
@@ -99,15 +108,21 @@ class PlateSim(ShearCellNode):
         self.scene = load_scene(self.p["scene"], overrides)
         self.seed = int(self.p["seed"])
         self.sim = Simulator(self.scene, self.seed)
+        # load the compiled kernels now (numba cache, ~1 s) rather than in the first step;
+        # a throw-away simulator, so the real one's state and stream are untouched
+        Simulator(self.scene, self.seed).run(2.0 / self.scene.output.rate)
         self.kappa = float(self.scene.spring.kappa)
         self.follower = CommandFollower()
         depth = 1000
         rate = max(self.scene.output.rate, self.scene.encoder.rate)
-        self.max_lead = min(float(self.p["max_lead"]), 0.7 * depth / rate)
+        self.max_lead = min(float(self.p["max_lead"]), 0.9 * depth / rate)
         self.pace_on = [n for n in self.p["pace_on"] if n in self.graph and n != self.NAME]
         self.progress: dict[str, int] = {}
         self._progress_changed = time.monotonic()
         self._clock_msg = Clock()
+        self._clock_period_ns = s_to_ns(1.0 / float(self.p["clock_rate"]))
+        self._next_clock_ns = 0
+        self.min_step = min(float(self.p["min_step"]), 0.5 * self.max_lead)
         self.pub_scene = self.publisher("/shear_cell/scene")
         self.pub_clock = self.publisher("/clock")
         self.pub_gt = self.publisher("/ground_truth/joint_states")
@@ -121,6 +136,7 @@ class PlateSim(ShearCellNode):
         self.exit_code = 0
         self._commands_seen = 0
         self._stalls = 0
+        self._held_back = False
         self._wall_ref = 0.0
         self._sim_ref = 0.0
         self._wall_start = 0.0
@@ -146,8 +162,11 @@ class PlateSim(ShearCellNode):
         if self.progress.get(msg.frame_id) != t:
             self.progress[msg.frame_id] = t
             self._progress_changed = time.monotonic()
-            if self.started and self.finished_at is None and self.p["real_time_factor"] == 0:
-                self._tick()  # as fast as possible: step as soon as the graph has caught up
+            if self.started and self.finished_at is None and (
+                    self.p["real_time_factor"] == 0 or self._held_back):
+                # as fast as possible, or held back by the lead: step as soon as the graph
+                # has caught up rather than at the next tick
+                self._tick(from_progress=True)
 
     def apply(self, changed: dict[str, Any]) -> None:
         if "real_time_factor" in changed:
@@ -175,7 +194,7 @@ class PlateSim(ShearCellNode):
             return float("inf")
         return min(ns_to_s(max(self.progress.get(n, READY_NS), 0)) for n in self.pace_on)
 
-    def _tick(self) -> None:
+    def _tick(self, from_progress: bool = False) -> None:
         if not self.started:
             return
         if self.finished_at is not None:
@@ -185,45 +204,58 @@ class PlateSim(ShearCellNode):
         rtf = float(self.p["real_time_factor"])
         allowed = self._slowest() + self.max_lead
         duration = float(self.p["duration"])
+        held = False
         if rtf > 0:
             target = self._sim_ref + (now - self._wall_ref) * rtf
-            if target > allowed:
-                self._stalls += 1
+            held = target > allowed
+            if held:
                 target = allowed
-                self._wall_ref, self._sim_ref = now, allowed  # no burst to catch up later
         else:
             target = allowed
         if duration > 0:
             target = min(target, duration)
+        final = duration > 0 and target >= duration
+        if (rtf == 0 or from_progress) and target - self.sim.t < self.min_step and not final:
+            return  # steps triggered by progress reports: batches of at least min_step
+        if held:
+            self._stalls += 1
+            self._wall_ref, self._sim_ref = now, allowed  # no burst to catch up later
+        self._held_back = held
         if target > self.sim.t:
-            self._publish_until(target)
+            self._publish_until(target, final=final)
         if duration > 0 and self.sim.t >= duration:
             self.finished_at = now
             self._wall_finish = now
             self.get_logger().info(f"reached duration {duration} s; waiting for the graph to settle")
 
-    def _publish_until(self, target: float) -> None:
+    def _publish_until(self, target: float, final: bool = False) -> None:
         from shear_cell.plate.simulator import GroundTruth
         parts = self.follower.advance(self.sim, target)
         gt = GroundTruth.concat(parts)
         if len(gt.t):
             _, joints, friction = ground_truth_cdr(gt, self.kappa)
-            pub_gt, pub_fr = self.pub_gt.publish, self.pub_fr.publish
-            for a, b in zip(joints, friction):
-                pub_gt(a)
-                pub_fr(b)
+            with self.pub_gt.handle, self.pub_fr.handle:  # raw publish, no per-message checks
+                pub_gt, pub_fr = self.pub_gt.handle.publish_raw, self.pub_fr.handle.publish_raw
+                for a, b in zip(joints, friction):
+                    pub_gt(a)
+                    pub_fr(b)
             n = len(joints)
             self.counters.sent["/ground_truth/joint_states"] += n
             self.counters.sent["/ground_truth/friction"] += n
         t_ns = s_to_ns(self.sim.t)
-        self._clock_msg.clock.sec, self._clock_msg.clock.nanosec = divmod(t_ns, 1_000_000_000)
-        self.pub_clock.publish(self._clock_msg)
-        self.counters.sent["/clock"] += 1
+        if t_ns >= self._next_clock_ns or final:
+            self._next_clock_ns = t_ns + self._clock_period_ns
+            self._clock_msg.clock.sec, self._clock_msg.clock.nanosec = divmod(t_ns, 1_000_000_000)
+            self.pub_clock.publish(self._clock_msg)
+            self.counters.sent["/clock"] += 1
 
     def _maybe_exit(self) -> None:
         idle = time.monotonic() - max(self._progress_changed, self.finished_at or 0.0)
         if idle < float(self.p["settle"]):
             return
+        # a reliable writer's unacknowledged samples die with it: first make sure every
+        # subscriber (the recorder above all, which may lag on a loaded machine) has them
+        self.wait_acked([self.pub_gt, self.pub_fr, self.pub_clock], timeout=10.0)
         self.get_logger().info(f"graph idle; exiting at t = {self.sim.t} s")
         self.exit_code = 0
         self.context.try_shutdown()

@@ -142,6 +142,13 @@ class Statistics(ShearCellNode):
             self.events += len(events)
         self.report_progress(int(t_ns[-1]))
 
+    def input_count(self) -> int:
+        return sum(self.counters.received.values()) + len(self.buf_tau) + len(self.buf_vel)
+
+    def finish(self) -> None:
+        self._flush()
+        self.wait_acked([self.pub_pdf, self.pub_event, self.pub_dur])
+
     def _publish_pdfs_before(self, t_ns: np.ndarray, tau: np.ndarray) -> None:
         """Push torque samples; publish the PDF at each multiple of publish_period crossed."""
         if self._next_pdf_ns is None:

@@ -4,7 +4,8 @@ Feeds ``/encoder/joint_states`` (raw subscription, decoded in batches) to
 :class:`shear_cell.estimator.StreamingTorqueEstimator` (Savitzky-Golay
 smoothing and derivatives over ``window`` samples; tau = kappa (theta_D -
 phi) - I phi'', sign of physics.md) and publishes, per encoder sample and
-``window // 2`` samples later:
+``window // 2`` samples later (the last ``window // 2`` samples of a run,
+by the offline edge fit, when the node is stopped with SIGINT/SIGTERM):
 
 - ``/torque/estimate`` (WrenchStamped, torque.z = tau, N m),
 - ``/torque/plate_velocity`` (TwistStamped, angular.z = phi' rad/s,
@@ -23,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from shear_cell.nodes.common import Param, ShearCellNode, run
+from shear_cell.nodes.common import Param, ShearCellNode, publish_raw, run
 
 ENCODER = "/encoder/joint_states"
 
@@ -97,10 +98,12 @@ class TorqueEstimator(ShearCellNode):
         if len(self.buf) >= self.p["batch"]:
             self._flush()
 
+    def input_count(self) -> int:
+        return sum(self.counters.received.values()) + len(self.buf)
+
     def _flush(self) -> None:
         if not self.buf:
             return
-        from shear_cell.recording.messages import twist_stamped_cdr, wrench_stamped_cdr
         raws, self.buf = self.buf, []
         self.counters.received[ENCODER] += len(raws)
         rec, ok = self.layout.decode(raws)
@@ -111,25 +114,36 @@ class TorqueEstimator(ShearCellNode):
             return
         t_ns = rec["sec"].astype(np.int64) * 1_000_000_000 + rec["nanosec"].astype(np.int64)
         pos = rec["position"]
-        est = self.estimator.push(t_ns / 1e9, pos[:, 0], pos[:, 1])
-        if len(est):
-            out_ns = np.round(est.t * 1e9).astype(np.int64)
-            pt, pv = self.pub_tau.publish, self.pub_vel.publish
-            for a, b in zip(wrench_stamped_cdr(out_ns, "plate", torque_z=est.tau),
-                            twist_stamped_cdr(out_ns, "plate", angular_z=est.v, angular_x=est.phi,
-                                              angular_y=est.acc)):
-                pt(a)
-                pv(b)
-            self.counters.sent["/torque/estimate"] += len(out_ns)
-            self.counters.sent["/torque/plate_velocity"] += len(out_ns)
-            if self.resampler is not None:
-                grid = self.resampler.push(est.phi, est.t, est.tau)
-                if len(grid):
-                    g_ns = np.round(grid.t * 1e9).astype(np.int64)
-                    for c in wrench_stamped_cdr(g_ns, "plate", torque_z=grid.values[0], force_x=grid.phi):
-                        self.pub_grid.publish(c)
-                    self.counters.sent["/torque/angle_grid"] += len(g_ns)
+        self._publish(self.estimator.push(t_ns / 1e9, pos[:, 0], pos[:, 1]))
         self.report_progress(int(t_ns[-1]))
+
+    def _publish(self, est: Any) -> None:
+        """Publish estimates (and the angle-grid points they complete)."""
+        from shear_cell.recording.messages import twist_stamped_cdr, wrench_stamped_cdr
+        if not len(est):
+            return
+        out_ns = np.round(est.t * 1e9).astype(np.int64)
+        publish_raw(self.pub_tau, wrench_stamped_cdr(out_ns, "plate", torque_z=est.tau))
+        publish_raw(self.pub_vel, twist_stamped_cdr(out_ns, "plate", angular_z=est.v, angular_x=est.phi,
+                                                    angular_y=est.acc))
+        self.counters.sent["/torque/estimate"] += len(out_ns)
+        self.counters.sent["/torque/plate_velocity"] += len(out_ns)
+        if self.resampler is not None:
+            grid = self.resampler.push(est.phi, est.t, est.tau)
+            if len(grid):
+                g_ns = np.round(grid.t * 1e9).astype(np.int64)
+                self.counters.sent["/torque/angle_grid"] += publish_raw(
+                    self.pub_grid, wrench_stamped_cdr(g_ns, "plate", torque_z=grid.values[0],
+                                                      force_x=grid.phi))
+
+    def finish(self) -> None:
+        """End of the run: the last ``window // 2`` samples (edge fit, as offline), then
+        wait until the subscribers have them (the recorder stops after this node)."""
+        if self.estimator is None:
+            return
+        self._flush()
+        self._publish(self.estimator.flush())
+        self.wait_acked([p for p in (self.pub_tau, self.pub_vel, self.pub_grid) if p is not None])
 
     def diagnostic_values(self) -> dict[str, Any]:
         if self.estimator is None:
