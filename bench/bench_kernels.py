@@ -17,6 +17,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from dataclasses import replace
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -31,6 +32,9 @@ SCENE = Scene(drive=DriveSpec(omega=1.0), spring=SpringSpec(kappa=0.36), plate=P
               friction=FrictionSpec(law="log", tau0=0.1, gamma=0.03, omega0=0.1),
               landscape=LandscapeSpec(law="none", D=0.0), integrator=IntegratorSpec("rk4", DT),
               output=OutputSpec(rate=1.0 / (1000 * DT)))
+
+
+SCENE_OU = replace(SCENE, landscape=LandscapeSpec(law="ou", D=1e-3, a=1.0))
 
 
 def python_loop(n: int, h: float) -> tuple[float, float]:
@@ -97,6 +101,19 @@ def main() -> int:
     print(f"numba / C = {t_numba / t_c:.2f} (target <= 1.5); "
           f"Python hand loop / numba = {t_py / t_numba:.1f}, "
           f"no-JIT kernel / numba = {t_nojit / t_numba:.1f} (target >= 40)")
+    # the production configuration: the same scene with the quenched OU landscape
+    # (dyadic bridge refinement, hash normals), numba vs the same code interpreted
+    sim = Simulator(SCENE_OU, 0)
+    sim.run(t_det)
+    t1 = time.perf_counter()
+    sim.run(t_det + n * DT)
+    t_ou = (time.perf_counter() - t1) / n
+    code_ou = code.replace("b.SCENE", "b.SCENE_OU")
+    out = subprocess.run([sys.executable, "-c", code_ou], check=True, capture_output=True, text=True,
+                         env=env)
+    t_ou_nojit = float(out.stdout.split()[-1])
+    print(f"with the OU landscape, per simulated step: numba {t_ou * 1e9:.1f} ns, "
+          f"no-JIT {t_ou_nojit * 1e9:.1f} ns: no-JIT / numba = {t_ou_nojit / t_ou:.1f} (target >= 40)")
     return 0
 
 
