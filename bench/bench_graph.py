@@ -21,7 +21,10 @@ possible (achieved < R), never by dropping messages.
 under the same load, e.g. ``--root /tmp/baseline --root .``; the runs are
 interleaved (A, B, A, B per factor) with ``--repeat``. The machine's load
 average is printed with each row: the graph shares the cores with whatever
-else runs, so compare only rows measured together.
+else runs, so compare only rows measured together. Runs with loss keep their
+bag and logs (``--keep-failed``). To see where a node's CPU goes, set
+``SHEAR_CELL_PROFILE=DIR``: every node then writes ``DIR/<node>.prof``
+(cProfile over CPU time; ``python -m pstats DIR/recorder.prof``).
 """
 from __future__ import annotations
 

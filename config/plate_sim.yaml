@@ -9,6 +9,7 @@
     tick_period: 0.01          # s of wall time per simulation step
     clock_rate: 100.0          # Hz of simulated time: most /clock messages per simulated second
     min_step: 0.05             # s: smallest step triggered by progress (R = 0 or held back by max_lead)
+    max_step: 0.2              # s: largest step (bounds the bursts the DDS transport must absorb)
     max_lead: 0.8              # s: lead over the slowest paced node (flow control; capped at 0.9 * 1000 / rate; < motor command_latency)
     pace_on: [motor, encoder, torque_estimator, statistics, recorder]
     settle: 1.0                # s of wall time the graph must be idle before exiting at duration

@@ -18,10 +18,13 @@ Two estimators:
   - the velocity at a grid point depends on the landscape *within* the last
     grid step (energy balance I v dv = (kappa stretch - tau) dphi), so
     tau_i -> tau_s,i has the Jacobian 1 + gamma g'(v) h / (2 I v), with
-    g'(v) = (v - omega0)/(v + omega0) (trapezoid rule over the step); without this term the fit is biased
-    (gamma 0.45 instead of 0.5, omega0 +30 % on the ``recovery`` scene with
-    the true torque and velocity) -- it is the Ito/Stratonovich difference
-    of the regression of torque increments on velocity increments;
+    g'(v) = (v - omega0)/(v + omega0) (trapezoid rule over the step).
+    Without this term the fit is biased (``recovery`` scene, true torque
+    and velocity, 40 rad: gamma -15 %, omega0 +32 %): it is the
+    Ito/Stratonovich difference of regressing torque increments on velocity
+    increments that the landscape itself drives, and the reason why a
+    Kalman likelihood without it does not give gamma back even when fed
+    the true torque and velocity;
   - grid points are selected by the velocity at the *previous* grid point
     (v_{i-1} > threshold, a predictable selection); selecting on v_i, which
     depends on the current innovation, biases the fit too. Other points
@@ -29,8 +32,22 @@ Two estimators:
     angle, the landscape is continuous across it).
 
   The grid step must resolve the slips (``recovery``: slips of ~9 mrad,
-  h = 2e-4 rad) and the Jacobian term is first order in h/(I v), so slow
-  points (v below the threshold) are left out.
+  h = 2e-4 rad; on a 1 mrad grid gamma comes out -20 % even from the true
+  data) and the Jacobian term is first order in h/(I v), so slow points
+  (v below the threshold) are left out.
+
+Measured on the ``recovery`` scene (bench/recovery.py, 8000 s = 40 rad, 3
+seeds): from the true torque and velocity tau0, gamma, omega0, D within
+about 1-2 %, a within its statistical error sqrt(2/(a L)) = 16 %; from
+encoder angles (quantized 3e-5 rad, 1 kHz, Savitzky-Golay window 51) gamma
++5 %, omega0 +2 %, D -8 %. Not modelled: the estimator smooths tau and v
+in *time* over its window (about 1 mrad of angle at slip speeds, several
+grid points), so the estimated series is a smoothed AR(1) plus correlated,
+not white, noise. Smoothing alone (exact angles, window 51) gives gamma
+-17 %, D -59 %; the white-noise term fitted to the quantization noise
+compensates most of it at window 51, not at 31 or 101. A state-space model
+of the raw encoder angles in time (state phi, v, tau_s) would remove this;
+it is not implemented.
 """
 from __future__ import annotations
 
@@ -427,14 +444,16 @@ def fit_friction_likelihood(tau: np.ndarray, v: np.ndarray, *, step: float, iner
     scale[0] = 0.05 * np.sqrt(var) + 1e-12
     scale[1] = 0.2 * abs(x[1]) + 1e-3
     res = None
-    evals = 0
-    for _ in range(2):   # restarted simplex: robust, no gradients of the filter needed
+    f_prev = f(x)
+    for k in range(8):   # restarted simplex until a restart gains < 1e-4 nats (robust, no gradients needed)
         sim = np.vstack([x, x + np.diag(scale)])
-        res = minimize(f, x, method="Nelder-Mead", options={"initial_simplex": sim, "xatol": 1e-6, "fatol": 1e-3,
+        res = minimize(f, x, method="Nelder-Mead", options={"initial_simplex": sim, "xatol": 1e-8, "fatol": 1e-5,
                                                            "maxiter": 6000, "maxfev": 6000, "adaptive": True})
         x = res.x
-        evals += res.nfev
-        scale = scale * 0.1
+        if k >= 1 and f_prev - res.fun < 1e-4:
+            break
+        f_prev = float(res.fun)
+        scale = scale * (0.3 if k == 0 else 1.0)
     assert res is not None
     fx = float(res.fun)
     x, fx = _newton_polish(f, x, fx)

@@ -148,7 +148,8 @@ def options_from_mapping(data: dict[str, Any] | None, **overrides: Any) -> Analy
             raise ParameterError(f"analysis.{key}", data[key], f"one of the keys {sorted(known)}")
     if "M" in data:
         data["M"] = tuple(int(m) for m in data["M"])
-    for key in ("grid_step", "release_fraction", "acf_max_lag", "acf_min_lag", "acf_min_acf", "friction_v_max", "friction_grid_step", "weibull_lower",
+    for key in ("grid_step", "release_fraction", "acf_max_lag", "acf_min_lag", "acf_min_acf", "friction_v_max",
+                "friction_grid_step", "weibull_lower",
                 "confidence"):
         if key in data and isinstance(data[key], (int, float, str)):
             data[key] = float(data[key])

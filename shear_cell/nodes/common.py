@@ -21,6 +21,9 @@ holds what every node needs and nothing node specific:
 - readiness: a node reports ready (progress stamp -1 s) once its
   publishers and subscriptions are matched with the nodes of the running
   graph (``graph_nodes`` parameter), so nothing published at start-up is lost;
+- a Fast DDS profile (:func:`use_dds_profile`, unless the user set one):
+  reliable writers heartbeat every 50 ms instead of 3 s, so a sample lost
+  in a burst is repaired at once rather than stalling the flow control;
 - :func:`run`: ``-h``/``--help`` before ``rclpy.init``, an explicit
   ``EventsExecutor`` (falls back to ``SingleThreadedExecutor``), clean exit
   on SIGINT, SIGTERM (handled here: the node first drains its input and
@@ -89,6 +92,8 @@ class PolledSubscription:
 
     def __init__(self, node: Any, topic: str, msg_type: Any, qos: Any) -> None:
         from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
+        from rclpy.type_support import check_is_valid_msg_type
+        check_is_valid_msg_type(msg_type)  # imports the type support (else: a None capsule)
         with node.handle:
             self._impl = _rclpy.Subscription(node.handle, msg_type, topic, qos.get_c_qos_profile())
         self.topic = topic
@@ -421,6 +426,53 @@ def make_executor() -> Any:
         return SingleThreadedExecutor()
 
 
+DDS_PROFILE_ENV = ("FASTRTPS_DEFAULT_PROFILES_FILE", "FASTDDS_DEFAULT_PROFILES_FILE")
+DDS_HEARTBEAT_NS = 50_000_000
+"""Heartbeat period of the reliable DDS writers (ns; Fast DDS default 3 s).
+
+When a burst of samples overflows a reader's transport buffer, the lost samples are
+repaired after the writer's next heartbeat, or at once when newer samples reveal the
+gap. Under flow control nothing newer comes (plate_sim waits for the stalled reader),
+so with the default each such loss stalled the whole graph for up to 3 s (measured:
+gaps of 0.1-2.3 s in the encoder's progress at R = 0; gone at 50 ms)."""
+
+_DDS_PROFILE = f"""<?xml version="1.0" encoding="UTF-8" ?>
+<!-- written by shear_cell.nodes.common: reliable writers heartbeat every
+     {DDS_HEARTBEAT_NS / 1e6:g} ms (Fast DDS default 3 s), see DDS_HEARTBEAT_NS -->
+<profiles xmlns="http://www.eprosima.com/XMLSchemas/fastRTPS_Profiles">
+  <data_writer profile_name="shear_cell_writer" is_default_profile="true">
+    <times>
+      <heartbeatPeriod><sec>0</sec><nanosec>{DDS_HEARTBEAT_NS}</nanosec></heartbeatPeriod>
+    </times>
+  </data_writer>
+</profiles>
+"""
+
+
+def dds_profile_file() -> str:
+    """Path of the Fast DDS XML profile of the graph (written once to the temp directory)."""
+    import hashlib
+    import tempfile
+    digest = hashlib.sha256(_DDS_PROFILE.encode()).hexdigest()[:12]
+    path = os.path.join(tempfile.gettempdir(), f"shear_cell_fastdds_{digest}.xml")
+    if not os.path.isfile(path):
+        tmp = f"{path}.{os.getpid()}"
+        with open(tmp, "w", encoding="utf-8") as fh:
+            fh.write(_DDS_PROFILE)
+        os.replace(tmp, path)
+    return path
+
+
+def use_dds_profile() -> None:
+    """Point Fast DDS at :func:`dds_profile_file` unless the user chose a profile file."""
+    if any(os.environ.get(k) for k in DDS_PROFILE_ENV):
+        return
+    try:
+        os.environ[DDS_PROFILE_ENV[0]] = dds_profile_file()
+    except OSError:  # read-only temp directory: keep the DDS defaults
+        pass
+
+
 PROFILE_ENV = "SHEAR_CELL_PROFILE"
 """Environment variable: a directory; each node then runs under cProfile and writes
 ``<dir>/<node>.prof`` at exit (``python -m pstats``), for bench/bench_graph.py."""
@@ -490,6 +542,7 @@ def run(node_cls: type[ShearCellNode], argv: Sequence[str] | None = None) -> int
     from rclpy.executors import ExternalShutdownException
     from rclpy.signals import SignalHandlerOptions
     from rclpy.task import Future
+    use_dds_profile()
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
     stop = _StopRequest()
     node = None

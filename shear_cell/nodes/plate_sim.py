@@ -87,6 +87,9 @@ class PlateSim(ShearCellNode):
         Param("min_step", 0.05, "smallest simulated time per step triggered by a progress report "
               "(real_time_factor 0, or held back by max_lead) (s), so steps are batches, not "
               "single samples (capped at max_lead / 2)", low=0.0, high=10.0, read_only=True),
+        Param("max_step", 0.2, "largest simulated time per step (s): bounds the bursts of "
+              "ground truth (2 messages per sample) the DDS transport must absorb at once",
+              low=0.001, high=60.0, read_only=True),
         Param("max_lead", 0.8, "largest lead of simulated time over the slowest paced node (s); "
               "capped so that no topic queue (depth 1000) can fill", low=0.001, high=60.0,
               read_only=True),
@@ -123,6 +126,7 @@ class PlateSim(ShearCellNode):
         self._clock_period_ns = s_to_ns(1.0 / float(self.p["clock_rate"]))
         self._next_clock_ns = 0
         self.min_step = min(float(self.p["min_step"]), 0.5 * self.max_lead)
+        self.max_step = max(float(self.p["max_step"]), self.min_step)
         self.pub_scene = self.publisher("/shear_cell/scene")
         self.pub_clock = self.publisher("/clock")
         self.pub_gt = self.publisher("/ground_truth/joint_states")
@@ -212,6 +216,7 @@ class PlateSim(ShearCellNode):
                 target = allowed
         else:
             target = allowed
+        target = min(target, self.sim.t + self.max_step)  # bursts the transport absorbs
         if duration > 0:
             target = min(target, duration)
         final = duration > 0 and target >= duration
