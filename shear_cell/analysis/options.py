@@ -66,6 +66,9 @@ class AnalysisOptions:
         binned fit is always reported as ``friction.binned.*``.
     friction_grid_step : float
         Angle grid step of the likelihood fit (rad); must resolve the slips.
+        Coarsened by an integer factor when the estimator's smoothing length
+        in angle (90th-percentile velocity x window / rate) exceeds 8 steps.
+        The likelihood runs on stick-slip records only (>= 10 slip events).
     friction_max_points : int
         The likelihood uses at most this many grid points (the first ones).
     powerlaw_min_tail : int
