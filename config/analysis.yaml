@@ -21,6 +21,9 @@ spectrum_k_max: null     # largest wavenumber fitted (1/rad); null = min(Nyquist
 friction_bins: 60        # log-spaced velocity bins from the threshold to friction_v_max
 friction_v_max: 10.0     # rad/s
 friction_min_count: 50   # samples per velocity bin, at least
+friction_method: likelihood  # likelihood (Kalman filter in angle, unbiased with the landscape on) | binned
+friction_grid_step: 2.0e-4   # angle grid of the likelihood fit (rad); must resolve the slips
+friction_max_points: 300000  # grid points used by the likelihood fit, at most
 powerlaw_min_tail: 30    # smallest tail of the Clauset fit
 weibull_lower: 0.0       # Weibull peak fit uses values >= this (s for durations, rad for sizes)
 confidence: 0.95         # Gamma shape confidence level

@@ -176,4 +176,7 @@ def test_config_file_equals_the_defaults() -> None:
     import yaml
 
     data = yaml.safe_load((Path(__file__).resolve().parents[1] / "config" / "analysis.yaml").read_text())
+    from dataclasses import fields
+
+    assert set(data) == {f.name for f in fields(AnalysisOptions)}  # every option, no stale key
     assert options_from_mapping(data) == AnalysisOptions()
