@@ -121,8 +121,12 @@ def _fig_friction(r: AnalysisResults) -> Figure | None:
     fig, ax = plt.subplots(figsize=(6.5, 4.2))
     ax.errorbar(b.v_mean, b.tau_mean, yerr=b.tau_sem, fmt="o", ms=3, label="binned mean torque (slip samples)")
     v = np.geomspace(b.v_mean.min(), b.v_mean.max(), 300)
-    ax.plot(v, fr.tau_d(v), "k-", label=(f"tau_d fit: tau0={fr.tau0:.4g} N m, gamma={fr.gamma:.3g} N m s/rad, "
-                                        f"omega0={fr.omega0:.3g} rad/s"))
+    ax.plot(v, fr.tau_d(v), "k-", label=(f"tau_d ({getattr(fr, 'method', 'fit')}): tau0={fr.tau0:.4g} N m, "
+                                        f"gamma={fr.gamma:.3g} N m s/rad, omega0={fr.omega0:.3g} rad/s"))
+    fb = r.friction_binned
+    if fb is not None and fb is not fr and np.isfinite([fb.tau0, fb.gamma, fb.omega0]).all():
+        ax.plot(v, fb.tau_d(v), "C1--", label=(f"binned fit: tau0={fb.tau0:.4g} N m, gamma={fb.gamma:.3g} N m s/rad, "
+                                               f"omega0={fb.omega0:.3g} rad/s"))
     ax.set_xscale("log")
     ax.set_xlabel("plate velocity phi' (rad/s)")
     ax.set_ylabel("mean torque (N m)")
