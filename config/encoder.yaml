@@ -8,3 +8,4 @@
     seed: -1                   # -1 = the scene's seed
     batch: 50
     process_period: 0.005
+    poll: true                 # take the input in batches, not by per-message callbacks

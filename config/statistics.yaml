@@ -13,3 +13,4 @@
     duration_bins: 50
     batch: 50
     process_period: 0.005
+    poll: true                 # take the input in batches, not by per-message callbacks

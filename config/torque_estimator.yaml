@@ -10,3 +10,4 @@
     grid_step: 0.001           # rad (1 mrad, as in the experiment)
     batch: 50
     process_period: 0.005
+    poll: true                 # take the input in batches, not by per-message callbacks

@@ -280,6 +280,26 @@ class ShearCellNode(_rclpy_node_base()):  # type: ignore[misc]
         self.counters.received.setdefault(topic, 0)
         return sub
 
+    def batched_input(self, topic: str, callback: Callable[[bytes], None]) -> Callable[[], list[bytes]]:
+        """High-rate raw input: a :class:`PolledSubscription` when the node's ``poll``
+        parameter is true (returns its ``take``, to call from the processing timer), else
+        (or if rclpy's internals refuse) a raw subscription calling ``callback`` per
+        message (returns a function giving nothing)."""
+        if self.p.get("poll", False):
+            try:
+                return self.polled_subscription(topic).take
+            except Exception as err:  # noqa: BLE001 - rclpy internals changed: use callbacks
+                self.get_logger().warning(f"{topic}: polled subscription failed ({err}); "
+                                          "using a callback")
+        self.subscription(topic, callback, raw=True)
+        return list
+
+    def destroy_polled(self) -> None:
+        """Release the polled subscriptions (before the node is destroyed)."""
+        for _, _, handle in self._endpoints:
+            if isinstance(handle, PolledSubscription):
+                handle.destroy()
+
     # -- readiness, progress, diagnostics ---------------------------------------------------
     def ready_extra(self) -> bool:
         """Node-specific start-up condition (e.g. the latched scene has arrived)."""
@@ -575,6 +595,7 @@ def run(node_cls: type[ShearCellNode], argv: Sequence[str] | None = None) -> int
             try:
                 node.on_shutdown()
             finally:
+                node.destroy_polled()
                 node.destroy_node()
         if rclpy.ok():
             rclpy.shutdown()

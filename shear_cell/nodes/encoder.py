@@ -54,7 +54,7 @@ class SimBackend:
         self.buf: list[bytes] = []
         self.prev_ns: int | None = None
         self.batch = int(node.p["batch"])
-        node.subscription(self.GT, self._on_gt, raw=True)
+        self.take = node.batched_input(self.GT, self._on_gt)
 
     def _on_gt(self, cdr: bytes) -> None:
         self.buf.append(cdr)
@@ -62,6 +62,7 @@ class SimBackend:
             self.flush()
 
     def flush(self) -> None:
+        self.buf.extend(self.take())
         if not self.buf:
             return
         raws, self.buf = self.buf, []
@@ -114,6 +115,8 @@ class Encoder(ShearCellNode):
               low=1, high=1000, read_only=True),
         Param("process_period", 0.005, "wall-clock period of batch processing (s)",
               low=0.0005, high=1.0, read_only=True),
+        Param("poll", True, "take the input in batches from the reader (no executor callback "
+              "per message) every process_period, rather than by callbacks", read_only=True),
     )
 
     def __init__(self) -> None:

@@ -216,12 +216,13 @@ class PlateSim(ShearCellNode):
                 target = allowed
         else:
             target = allowed
-        target = min(target, self.sim.t + self.max_step)  # bursts the transport absorbs
         if duration > 0:
             target = min(target, duration)
         final = duration > 0 and target >= duration
         if (rtf == 0 or from_progress) and target - self.sim.t < self.min_step and not final:
             return  # steps triggered by progress reports: batches of at least min_step
+        if target > self.sim.t + self.max_step:  # bursts the transport absorbs
+            target, final = self.sim.t + self.max_step, False
         if held:
             self._stalls += 1
             self._wall_ref, self._sim_ref = now, allowed  # no burst to catch up later

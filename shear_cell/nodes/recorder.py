@@ -3,8 +3,9 @@
 Raw (serialized) subscriptions of every topic of ``msg_docs/topics.yaml``
 (reliable, deep queues as documented); the callbacks only buffer the CDR
 bytes, which go to :class:`shear_cell.recording.writer.BagWriter` unchanged
-and in arrival order, ``batch`` messages (or every ``process_period`` of wall
-time) per bulk ``write_batch``, so the bag holds exactly what was published.
+and in arrival order, ``batch`` messages (or what is buffered, at least every
+``write_period`` of wall time) per bulk ``write_batch``, so the bag holds
+exactly what was published.
 Log time = the message's header stamp (simulated time) where the type has a
 header, else the node's clock at the bulk write. The 1 kHz topics
 (:data:`POLLED_TOPICS`) are not dispatched by the executor at all: every
@@ -51,10 +52,13 @@ class Recorder(ShearCellNode):
         Param("storage", "mcap", "rosbag2 storage plugin", choices=("mcap", "sqlite3"), read_only=True),
         Param("topics", [""], "topics to record; [''] = every topic of msg_docs/topics.yaml",
               read_only=True),
-        Param("batch", 500, "messages buffered before one bulk write (larger = cheaper, later)",
+        Param("batch", 300, "messages buffered before one bulk write (larger = cheaper, later)",
               low=1, high=100_000, read_only=True),
         Param("process_period", 0.005, "wall-clock period of polling and bulk writes (s)",
               low=0.0005, high=1.0, read_only=True),
+        Param("write_period", 0.02, "longest wall time between bulk writes when fewer than batch "
+              "messages are buffered (s); bounds the recorder's progress latency", low=0.0,
+              high=10.0, read_only=True),
         Param("poll", True, "take the 1 kHz topics in batches (no executor callback per "
               "message) rather than by callbacks", read_only=True),
     )
@@ -91,6 +95,8 @@ class Recorder(ShearCellNode):
         self._buf_idx: list[int] = []
         self._buf_cdr: list[bytes] = []
         self._batch = int(self.p["batch"])
+        self._write_period = float(self.p["write_period"])
+        self._written = 0.0
         self._polled: list[tuple[int, Any]] = []
         for k, topic in enumerate(topics):
             spec = self.contract["topics"][topic]
@@ -138,6 +144,10 @@ class Recorder(ShearCellNode):
             self._poll()
         if not self._buf_cdr:
             return
+        now = time.monotonic()
+        if poll and len(self._buf_cdr) < self._batch and now - self._written < self._write_period:
+            return  # small batches: wait (a bulk write has a fixed cost of a few ms)
+        self._written = now
         idx = np.array(self._buf_idx, dtype=np.int64)
         cdrs = self._buf_cdr[:]
         self._buf_idx.clear()
@@ -208,12 +218,11 @@ class Recorder(ShearCellNode):
                 else READY_NS}
 
     def finish(self) -> None:
-        self._flush()
+        self._poll()
+        self._flush(poll=False)
 
     def on_shutdown(self) -> None:
         self._flush(poll=False)  # the context may be shut down: write what was taken
-        for _, sub in self._polled:
-            sub.destroy()
         if not self._closed:
             self._closed = True
             self.writer.__exit__(None, None, None)

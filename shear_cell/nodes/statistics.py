@@ -52,6 +52,8 @@ class Statistics(ShearCellNode):
         Param("batch", 50, "messages decoded per batch", low=1, high=1000, read_only=True),
         Param("process_period", 0.005, "wall-clock period of batch processing (s)",
               low=0.0005, high=1.0, read_only=True),
+        Param("poll", True, "take the input in batches from the reader (no executor callback "
+              "per message) every process_period, rather than by callbacks", read_only=True),
     )
 
     def validate(self, values: dict[str, Any]) -> str | None:
@@ -89,8 +91,8 @@ class Statistics(ShearCellNode):
         self.pub_event = self.publisher("/statistics/slip_event")
         self.pub_dur = self.publisher("/statistics/duration_pdf")
         self.subscription("/shear_cell/scene", self._on_scene, msg_type=String)
-        self.subscription(TAU, self._on(self.buf_tau), raw=True)
-        self.subscription(VEL, self._on(self.buf_vel), raw=True)
+        self._take_tau = self.batched_input(TAU, self._on(self.buf_tau))
+        self._take_vel = self.batched_input(VEL, self._on(self.buf_vel))
         self._timer = self.create_timer(p["process_period"], self._flush, clock=self._wall)
 
     def _on_scene(self, msg: Any) -> None:
@@ -110,6 +112,8 @@ class Statistics(ShearCellNode):
         return t_ns, rec, ok
 
     def _flush(self) -> None:
+        self.buf_tau.extend(self._take_tau())
+        self.buf_vel.extend(self._take_vel())
         n = min(len(self.buf_tau), len(self.buf_vel))
         if n == 0:
             return

@@ -47,6 +47,8 @@ class TorqueEstimator(ShearCellNode):
         Param("batch", 50, "encoder messages decoded per batch", low=1, high=1000, read_only=True),
         Param("process_period", 0.005, "wall-clock period of batch processing (s)",
               low=0.0005, high=1.0, read_only=True),
+        Param("poll", True, "take the input in batches from the reader (no executor callback "
+              "per message) every process_period, rather than by callbacks", read_only=True),
     )
 
     def validate(self, values: dict[str, Any]) -> str | None:
@@ -66,6 +68,7 @@ class TorqueEstimator(ShearCellNode):
         self.resampler: Any = None
         self.layout = joint_state_layout(("motor", "plate"), 2, 0, 0)
         self.buf: list[bytes] = []
+        self._take: Any = list   # the encoder input, once the scene is known
         self.pub_tau = self.publisher("/torque/estimate")
         self.pub_vel = self.publisher("/torque/plate_velocity")
         self.pub_grid = self.publisher("/torque/angle_grid") if self.p["angle_grid"] else None
@@ -86,7 +89,7 @@ class TorqueEstimator(ShearCellNode):
                                                   int(self.p["polyorder"]), rate)
         if self.pub_grid is not None:
             self.resampler = StreamingAngleResampler(float(self.p["grid_step"]), 1)
-        self.subscription(ENCODER, self._on_encoder, raw=True)
+        self._take = self.batched_input(ENCODER, self._on_encoder)
         self.get_logger().info(f"kappa {kappa} N m/rad, I {inertia} kg m^2, rate {rate} Hz, "
                                f"window {self.p['window']}")
 
@@ -102,6 +105,7 @@ class TorqueEstimator(ShearCellNode):
         return sum(self.counters.received.values()) + len(self.buf)
 
     def _flush(self) -> None:
+        self.buf.extend(self._take())
         if not self.buf:
             return
         raws, self.buf = self.buf, []
