@@ -7,6 +7,8 @@ chunks of ~1 MiB and sqlite3 pages as it goes.
 """
 from __future__ import annotations
 
+import functools
+
 import shutil
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
@@ -245,7 +247,9 @@ def _bulk_kind(writer: Any) -> str | None:
     return None
 
 
+@functools.lru_cache(maxsize=None)
 def _dist_version(name: str) -> str:
+    """Installed version of distribution ``name`` ('' if absent); cached (metadata lookups are slow)."""
     from importlib.metadata import PackageNotFoundError, version
 
     try:
