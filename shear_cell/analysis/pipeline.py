@@ -345,6 +345,13 @@ class _Accumulator:
         self._carry = (float(t[-1]), float(acc[-1]), bool(moving[-1]), float(tau[-1]))
 
 
+def _angle_autocorrelation(x: np.ndarray, step: float, opts: AnalysisOptions) -> AutocorrelationFit:
+    """Autocorrelation of ``x`` on the angle grid (``step`` rad) and its exponential fit (phi_c)."""
+    max_lag = int(min(round(opts.acf_max_lag / step), x.size - 1))
+    return fit_exponential_decay(np.arange(max_lag + 1) * step, autocorrelation(x, max_lag=max_lag),
+                                 min_lag=opts.acf_min_lag, min_acf=opts.acf_min_acf)
+
+
 def _event_stats(x: np.ndarray, opts: AnalysisOptions, label: str, notes: list[str]) -> EventStatistics | None:
     if x.size < 2:
         notes.append(f"{label}: {x.size} events, no distribution")
@@ -449,10 +456,7 @@ def _finalize(acc: _Accumulator, kappa: float, inertia: float, rate: float, thr:
     ac = None
     if gtau.size >= 10:
         try:
-            max_lag = int(min(round(opts.acf_max_lag / step), gtau.size - 1))
-            c = autocorrelation(gtau, max_lag=max_lag)
-            ac = fit_exponential_decay(np.arange(max_lag + 1) * step, c, min_lag=opts.acf_min_lag,
-                                       min_acf=opts.acf_min_acf)
+            ac = _angle_autocorrelation(gtau, step, opts)
         except AnalysisError as err:
             notes.append(f"autocorrelation: {err}")
     else:
@@ -526,9 +530,7 @@ def _finalize(acc: _Accumulator, kappa: float, inertia: float, rate: float, thr:
         tau_s = gtau - fr.tau_d(gv)
         if tau_s.size >= 10:
             try:
-                max_lag = int(min(round(opts.acf_max_lag / step), tau_s.size - 1))
-                ac_s = fit_exponential_decay(np.arange(max_lag + 1) * step, autocorrelation(tau_s, max_lag=max_lag),
-                                             min_lag=opts.acf_min_lag, min_acf=opts.acf_min_acf)
+                ac_s = _angle_autocorrelation(tau_s, step, opts)
             except AnalysisError as err:
                 notes.append(f"autocorrelation of tau_s: {err}")
         try:

@@ -201,3 +201,21 @@ def help_text(node: str, params: Sequence[Param], summary: str) -> str:
         ro = " (read-only)" if p.read_only else ""
         lines.append(f"  {p.name} = {p.default!r}{rng}{ro}\n      {p.description}")
     return "\n".join(lines)
+
+
+def polling_params(what: str) -> tuple[Param, ...]:
+    """The batch-polling parameters shared by the high-rate consumers.
+
+    Parameters
+    ----------
+    what : str
+        What one batch holds, for the description (e.g. "encoder messages").
+    """
+    return (
+        Param("batch", 50, f"{what} decoded per batch (larger = faster, later)", low=1, high=1000,
+              read_only=True),
+        Param("process_period", 0.005, "wall-clock period of batch processing (s)",
+              low=0.0005, high=1.0, read_only=True),
+        Param("poll", True, "take the input in batches from the reader (no executor callback "
+              "per message) every process_period, rather than by callbacks", read_only=True),
+    )

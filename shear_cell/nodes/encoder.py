@@ -23,6 +23,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from shear_cell.nodes.common import Param, ShearCellNode, publish_raw, run
+from shear_cell.nodes.contract import polling_params
 
 ENCODER_NAMES = ("motor", "plate")
 
@@ -111,12 +112,7 @@ class Encoder(ShearCellNode):
               low=-1.0, high=1.0, read_only=True),
         Param("seed", -1, "jitter seed; -1 = the scene's seed", low=-1, high=2**63 - 1,
               read_only=True),
-        Param("batch", 50, "ground-truth messages decoded per batch (larger = faster, later)",
-              low=1, high=1000, read_only=True),
-        Param("process_period", 0.005, "wall-clock period of batch processing (s)",
-              low=0.0005, high=1.0, read_only=True),
-        Param("poll", True, "take the input in batches from the reader (no executor callback "
-              "per message) every process_period, rather than by callbacks", read_only=True),
+        *polling_params("ground-truth messages"),
     )
 
     def __init__(self) -> None:

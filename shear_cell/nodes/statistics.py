@@ -23,6 +23,7 @@ from typing import Any
 import numpy as np
 
 from shear_cell.nodes.common import Param, ShearCellNode, run
+from shear_cell.nodes.contract import polling_params
 
 TAU = "/torque/estimate"
 VEL = "/torque/plate_velocity"
@@ -49,11 +50,7 @@ class Statistics(ShearCellNode):
         Param("duration_max", 100.0, "highest duration bin edge (s)", low=1e-9, high=1e9,
               read_only=True),
         Param("duration_bins", 50, "log-spaced duration bins", low=1, high=10_000, read_only=True),
-        Param("batch", 50, "messages decoded per batch", low=1, high=1000, read_only=True),
-        Param("process_period", 0.005, "wall-clock period of batch processing (s)",
-              low=0.0005, high=1.0, read_only=True),
-        Param("poll", True, "take the input in batches from the reader (no executor callback "
-              "per message) every process_period, rather than by callbacks", read_only=True),
+        *polling_params("messages"),
     )
 
     def validate(self, values: dict[str, Any]) -> str | None:

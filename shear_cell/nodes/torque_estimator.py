@@ -25,6 +25,7 @@ from typing import Any
 import numpy as np
 
 from shear_cell.nodes.common import Param, ShearCellNode, publish_raw, run
+from shear_cell.nodes.contract import polling_params
 
 ENCODER = "/encoder/joint_states"
 
@@ -44,11 +45,7 @@ class TorqueEstimator(ShearCellNode):
               high=1e6, read_only=True),
         Param("angle_grid", True, "also publish tau on the uniform plate-angle grid", read_only=True),
         Param("grid_step", 1e-3, "plate-angle grid step (rad)", low=1e-6, high=1.0, read_only=True),
-        Param("batch", 50, "encoder messages decoded per batch", low=1, high=1000, read_only=True),
-        Param("process_period", 0.005, "wall-clock period of batch processing (s)",
-              low=0.0005, high=1.0, read_only=True),
-        Param("poll", True, "take the input in batches from the reader (no executor callback "
-              "per message) every process_period, rather than by callbacks", read_only=True),
+        *polling_params("encoder messages"),
     )
 
     def validate(self, values: dict[str, Any]) -> str | None:
