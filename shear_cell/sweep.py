@@ -188,17 +188,9 @@ def analysis_options(overrides: Sequence[str]) -> Any:
     ParameterError
         Malformed item or an option the analysis rejects.
     """
-    import yaml
+    from shear_cell.analysis.options import options_from_mapping, parse_option_items
 
-    from shear_cell.analysis.options import options_from_mapping
-
-    data: dict[str, Any] = {}
-    for item in overrides:
-        key, sep, value = item.partition("=")
-        if not sep:
-            raise ParameterError("--analysis-set", item, "OPTION=VALUE")
-        data[key.strip()] = yaml.safe_load(value)
-    return options_from_mapping(data)
+    return options_from_mapping(parse_option_items(tuple(overrides), flag="--analysis-set"))
 
 
 def build_points(scene: str, key: str, values: Sequence[float], seeds: Sequence[int],

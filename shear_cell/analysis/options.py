@@ -141,6 +141,25 @@ class AnalysisOptions:
         check("confidence", 0 < self.confidence < 1, "a level in (0, 1)")
 
 
+def parse_option_items(items: list[str] | tuple[str, ...], *, flag: str = "--set") -> dict[str, Any]:
+    """``OPTION=VALUE`` strings -> a mapping (values parsed as YAML scalars or lists).
+
+    Raises
+    ------
+    ParameterError
+        An item without ``=`` (named by ``flag``, the command-line option it came from).
+    """
+    import yaml
+
+    data: dict[str, Any] = {}
+    for item in items:
+        key, sep, value = item.partition("=")
+        if not sep:
+            raise ParameterError(flag, item, "OPTION=VALUE")
+        data[key.strip()] = yaml.safe_load(value)
+    return data
+
+
 def options_from_mapping(data: dict[str, Any] | None, **overrides: Any) -> AnalysisOptions:
     """Build options from a YAML mapping (unknown keys rejected) plus keyword overrides."""
     data = dict(data or {})

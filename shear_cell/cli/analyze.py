@@ -42,7 +42,7 @@ def register(subparsers: Any) -> None:
 def _load_options(path: str | None, overrides: list[str]) -> Any:
     import yaml
 
-    from shear_cell.analysis.options import options_from_mapping
+    from shear_cell.analysis.options import options_from_mapping, parse_option_items
 
     data: dict[str, Any] = {}
     if path is not None:
@@ -53,11 +53,7 @@ def _load_options(path: str | None, overrides: list[str]) -> Any:
         if not isinstance(loaded, dict):
             raise ParameterError("--config", path, "a YAML mapping of analysis options")
         data.update(loaded)
-    for item in overrides:
-        if "=" not in item:
-            raise ParameterError("--set", item, "KEY=VALUE")
-        key, value = item.split("=", 1)
-        data[key.strip()] = yaml.safe_load(value)
+    data.update(parse_option_items(overrides))
     return options_from_mapping(data)
 
 
