@@ -9,8 +9,9 @@ Two stages, side by side, per seed:
   likelihood without the velocity-sensitivity Jacobian);
 * ``bag``: the scene simulated through the encoder model (quantized,
   sampled) into a rosbag2 bag and analysed by ``analyze_bag`` from the data
-  only (``friction.*`` = likelihood, ``friction.binned.*`` = the paper's
-  binned fit).
+  only (``friction.*`` = likelihood with the parametric-bootstrap bias
+  correction, ``friction.likelihood.uncorrected.*`` = without it,
+  ``friction.binned.*`` = the paper's binned fit).
 
 Relative errors against the scene's parameters are printed; the relative
 error expected for a from the record length L (rad of plate travel) is
@@ -72,9 +73,11 @@ def fit_bag(scene, seed: int, duration: float, workdir: Path) -> dict[str, dict]
     lik["errors"] = {k: res[f"friction.{k}_err"] for k in ("tau0", "gamma", "omega0")}
     lik["errors"].update(D=res["stochastic_torque.likelihood.D_err"], a=res["stochastic_torque.likelihood.a_err"])
     lik["L"] = res["friction.likelihood.angle_span"]
+    unc = {k: res[f"friction.likelihood.uncorrected.{k}"] for k in KEYS}
+    unc["L"] = lik["L"]
     binned = {k: res[f"friction.binned.{k}"] for k in ("tau0", "gamma", "omega0")}
     binned.update(D=res["stochastic_torque.D"], a=res["stochastic_torque.a"], L=lik["L"])
-    return {"bag_likelihood": lik, "bag_binned_spectrum": binned}
+    return {"bag_likelihood": lik, "bag_likelihood_uncorrected": unc, "bag_binned_spectrum": binned}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -24,6 +24,9 @@ friction_min_count: 50   # samples per velocity bin, at least
 friction_method: likelihood  # likelihood (Kalman filter in angle, unbiased with the landscape on) | binned
 friction_grid_step: 2.0e-4   # angle grid of the likelihood fit (rad); must resolve the slips
 friction_max_points: 300000  # grid points used by the likelihood fit, at most
+friction_bias_correction: bootstrap  # bootstrap (parametric bootstrap of the bag's scene at the fit) | none
+bootstrap_factor: 1.0        # bootstrap record length / data record length (>= 1)
+bootstrap_seed: null         # null: derived from the bag's seed (recorded in results.json)
 powerlaw_min_tail: 30    # smallest tail of the Clauset fit
 weibull_lower: 0.0       # Weibull peak fit uses values >= this (s for durations, rad for sizes)
 confidence: 0.95         # Gamma shape confidence level

@@ -40,6 +40,8 @@ from shear_cell.scenes import load_scene
 TAU0, GAMMA, OMEGA0, D, A = 0.2, 0.5, 0.01, 4e-4, 2.0
 FAST = ["integrator.dt=0.001"]
 ROUGH_DURATION = 1500.0      # s: about 7 rad of plate travel, ~700 slips
+A_SHORT = 20.0               # 1/rad: phi_c = 0.05 rad, ~5 slips per correlation angle
+SHORT_CORR_DURATION = 4000.0  # s: about 20 rad = 400 correlation angles (a: sd sqrt(2/(a L)) ~ 7 %)
 
 
 @pytest.fixture(scope="module")
@@ -51,11 +53,18 @@ def bags(tmp_path_factory):
             ("smooth_sqlite", "recovery", FAST + ["landscape.law=none"], 60.0, "sqlite3"),
             ("smooth_mcap", "recovery", FAST + ["landscape.law=none"], 60.0, "mcap"),
             ("rough", "recovery", FAST, ROUGH_DURATION, "mcap"),
+            ("short_corr", "recovery", FAST + [f"landscape.a={A_SHORT}"], SHORT_CORR_DURATION, "mcap"),
             ("sliding", "sliding", FAST + ["drive.omega=4.0"], 200.0, "mcap")):
         path = root / key
         simulate_to_bag(load_scene(scene, overrides), 5, duration, path, storage=storage, progress=False)
         out[key] = path
     return out
+
+
+@pytest.fixture(scope="module")
+def rough(bags):
+    """The ``rough`` bag analysed with the defaults (bootstrap correction on), once for the module."""
+    return analyze_bag(bags["rough"])
 
 
 def test_friction_law_from_data_without_landscape(bags) -> None:
@@ -96,25 +105,59 @@ def test_likelihood_is_consistent_on_the_ground_truth() -> None:
     assert biased.omega0 > 1.15 * OMEGA0
 
 
-def test_friction_law_and_landscape_from_data_with_landscape(bags) -> None:
+def test_friction_law_and_landscape_from_data_with_landscape(rough) -> None:
     """Data only (encoder angles of the bag): the likelihood recovers what the binned fit cannot."""
-    res = analyze_bag(bags["rough"])
+    res = rough
     flat = res.to_flat()
     assert flat["friction.method"] == "likelihood"
+    assert flat["friction.likelihood.bias_correction"] == "bootstrap"
     assert len(res.events) > 300
     L = flat["friction.likelihood.angle_span"]
     assert L > 5.0
     # tau0 is limited by the landscape's path average over L: sd sqrt(2 D / (a^2 L)) (2.6 % at 7 rad)
     assert abs(res.friction.tau0 - TAU0) < 3 * np.sqrt(2 * D / (A * A * L))
-    # gamma: +5 % bias from the unmodelled smoothing (bench) + ~2 % statistical at 7 rad
+    # gamma: sd over seeds ~4 % at 7 rad (bench/recovery.py: ~2 % at 40 rad)
     assert res.friction.gamma == pytest.approx(GAMMA, rel=0.12)
     assert res.friction.omega0 == pytest.approx(OMEGA0, rel=0.15)
-    assert flat["stochastic_torque.likelihood.D"] == pytest.approx(D, rel=0.2)
-    assert flat["stochastic_torque.likelihood.a"] == pytest.approx(A, rel=3 * np.sqrt(2 / (A * L)))
+    assert flat["stochastic_torque.likelihood.D"] == pytest.approx(D, rel=0.15)
+    # a: 7 rad are 14 correlation angles, sd sqrt(2/(a L)) = 26 %; a is checked on the short_corr bag
+    assert flat["stochastic_torque.likelihood.a"] == pytest.approx(A, rel=1.0)
     # the estimator noise is measured (quantization through the SG second derivative, window 51 at 1 kHz)
     assert 1e-4 < flat["friction.likelihood.noise_std"] < 2e-3
     # the paper's binned fit of the same data is far off (selection: fast where the landscape is low)
     assert abs(flat["friction.binned.gamma"] - GAMMA) > 0.2 * GAMMA
+
+
+def test_bootstrap_removes_the_estimator_bias(bags, rough) -> None:
+    """Without the correction the time smoothing of the estimator biases D low (~ -9 %, bench); the paired
+    bootstrap (encoder fit vs ground-truth fit of one record simulated at the fit) finds that bias and
+    removes it. Independent check: the scene's D, which the correction never sees."""
+    flat = rough.to_flat()
+    raw = flat["friction.likelihood.uncorrected.D"]
+    corrected = flat["stochastic_torque.likelihood.D"]
+    assert raw < 0.95 * D                                              # the bias is there
+    assert abs(corrected - D) < 0.6 * abs(raw - D)                     # and mostly gone
+    # the bootstrap's own fits: its encoder fit is biased like the data's, its ground-truth fit is not
+    boot, truth = flat["friction.likelihood.bootstrap.D"], flat["friction.likelihood.bootstrap_truth.D"]
+    assert boot / truth < 0.97
+    assert flat["friction.likelihood.bootstrap.seed"] not in (None, flat["scene.seed"])
+    off = analyze_bag(bags["rough"], options=AnalysisOptions(friction_bias_correction="none")).to_flat()
+    assert off["friction.likelihood.bias_correction"] == "none"
+    assert off["stochastic_torque.likelihood.D"] == raw
+
+
+def test_all_five_parameters_on_a_record_of_many_correlation_angles(bags) -> None:
+    """phi_c = 0.05 rad and 20 rad of travel: a is resolved (sd ~7 %) and every parameter is within
+    the issue's bounds except gamma, whose seed-to-seed spread at this length (~3 %) needs the bench's
+    8000 s records for the 5 % bound."""
+    flat = analyze_bag(bags["short_corr"]).to_flat()
+    L = flat["friction.likelihood.angle_span"]
+    assert A_SHORT * L > 300
+    assert flat["friction.tau0"] == pytest.approx(TAU0, rel=0.05)
+    assert flat["friction.gamma"] == pytest.approx(GAMMA, rel=0.12)
+    assert flat["friction.omega0"] == pytest.approx(OMEGA0, rel=0.15)
+    assert flat["stochastic_torque.likelihood.D"] == pytest.approx(D, rel=0.15)
+    assert flat["stochastic_torque.likelihood.a"] == pytest.approx(A_SHORT, rel=0.15)
 
 
 def test_landscape_D_and_a_from_spectrum(bags) -> None:

@@ -45,9 +45,11 @@ in *time* over its window (about 1 mrad of angle at slip speeds, several
 grid points), so the estimated series is a smoothed AR(1) plus correlated,
 not white, noise. Smoothing alone (exact angles, window 51) gives gamma
 -17 %, D -59 %; the white-noise term fitted to the quantization noise
-compensates most of it at window 51, not at 31 or 101. A state-space model
-of the raw encoder angles in time (state phi, v, tau_s) would remove this;
-it is not implemented.
+compensates most of it at window 51, not at 31 or 101. The pipeline
+removes the remaining bias by a parametric bootstrap of the bag's scene at
+the fitted parameters (:mod:`shear_cell.analysis.bootstrap`); a
+state-space model of the raw encoder angles in time (state phi, v, tau_s)
+would be the alternative, and is not implemented.
 """
 from __future__ import annotations
 

@@ -71,6 +71,19 @@ class AnalysisOptions:
         The likelihood runs on stick-slip records only (>= 10 slip events).
     friction_max_points : int
         The likelihood uses at most this many grid points (the first ones).
+    friction_bias_correction : str
+        ``bootstrap`` (default): correct the likelihood fit for the
+        estimator's unmodelled smoothing by a parametric bootstrap of the
+        bag's scene at the fitted parameters (``analysis.bootstrap``; needs a
+        bag that carries its scene, log friction and an OU landscape);
+        ``none``: report the uncorrected fit.
+    bootstrap_factor : float
+        Bootstrap record length / data record length (>= 1). The correction
+        is a paired difference on one bootstrap record (encoder fit minus
+        ground-truth fit), whose landscape noise cancels: 1 is enough.
+    bootstrap_seed : int or None
+        Seed of the bootstrap run; None: derived from the bag's seed (never
+        equal to it; recorded as ``friction.likelihood.bootstrap.seed``).
     powerlaw_min_tail : int
         Smallest tail of the power-law fit.
     weibull_lower : float
@@ -105,6 +118,9 @@ class AnalysisOptions:
     friction_method: str = "likelihood"
     friction_grid_step: float = 2e-4
     friction_max_points: int = 300_000
+    friction_bias_correction: str = "bootstrap"
+    bootstrap_factor: float = 1.0
+    bootstrap_seed: int | None = None
     powerlaw_min_tail: int = 30
     weibull_lower: float = 0.0
     confidence: float = 0.95
@@ -137,6 +153,11 @@ class AnalysisOptions:
         check("friction_v_max", self.friction_v_max > 0, "a velocity > 0 (rad/s)")
         check("friction_method", self.friction_method in ("likelihood", "binned"), "likelihood | binned")
         check("friction_grid_step", self.friction_grid_step > 0, "a grid step > 0 (rad)")
+        check("friction_bias_correction", self.friction_bias_correction in ("bootstrap", "none"), "bootstrap | none")
+        check("bootstrap_factor", self.bootstrap_factor >= 1, "a record-length ratio >= 1")
+        check("bootstrap_seed", self.bootstrap_seed is None or (isinstance(self.bootstrap_seed, int)
+                                                                and self.bootstrap_seed >= 0),
+              "null or an integer >= 0")
         check("weibull_lower", self.weibull_lower >= 0, "a value >= 0")
         check("confidence", 0 < self.confidence < 1, "a level in (0, 1)")
 
@@ -171,7 +192,7 @@ def options_from_mapping(data: dict[str, Any] | None, **overrides: Any) -> Analy
     if "M" in data:
         data["M"] = tuple(int(m) for m in data["M"])
     for key in ("grid_step", "release_fraction", "acf_max_lag", "acf_min_lag", "acf_min_acf", "friction_v_max",
-                "friction_grid_step", "weibull_lower",
+                "friction_grid_step", "weibull_lower", "bootstrap_factor",
                 "confidence"):
         if key in data and isinstance(data[key], (int, float, str)):
             data[key] = float(data[key])

@@ -22,6 +22,7 @@ from typing import Any
 
 import numpy as np
 
+from shear_cell.analysis.bootstrap import CORRECTED, BiasCorrection, BootstrapCorrector, bootstrap_seed
 from shear_cell.analysis.autocorrelation import AutocorrelationFit, autocorrelation, fit_exponential_decay
 from shear_cell.analysis.friction_fit import (BinnedMeans, FrictionFit, LikelihoodFit, fit_friction,
                                              fit_friction_likelihood)
@@ -174,6 +175,7 @@ class AnalysisResults:
     tau_s_autocorrelation: AutocorrelationFit | None = None
     friction_binned: FrictionFit | None = None
     likelihood: LikelihoodFit | None = None
+    bias_correction: BiasCorrection | None = None
 
     def to_flat(self) -> dict[str, Any]:
         """Dotted keys (SI units) as written to results.json; NaN where not computable."""
@@ -224,6 +226,15 @@ class AnalysisResults:
         out["friction.likelihood.velocity_threshold"] = lk.velocity_threshold if lk else nan
         out["friction.likelihood.n_observed"] = lk.n_observed if lk else 0
         out["friction.likelihood.angle_span"] = lk.angle_span if lk else nan
+        bc = self.bias_correction
+        out["friction.likelihood.bias_correction"] = "bootstrap" if bc else "none"
+        out["friction.likelihood.bootstrap.seed"] = bc.seed if bc else None
+        out["friction.likelihood.bootstrap.factor"] = bc.factor if bc else nan
+        out["friction.likelihood.bootstrap.duration"] = bc.duration if bc else nan
+        for k in CORRECTED:
+            out[f"friction.likelihood.uncorrected.{k}"] = bc.fitted[k] if bc else (getattr(lk, k) if lk else nan)
+            out[f"friction.likelihood.bootstrap.{k}"] = bc.bootstrap[k] if bc else nan
+            out[f"friction.likelihood.bootstrap_truth.{k}"] = bc.bootstrap_truth[k] if bc else nan
         sp = self.spectrum
         for k in ("D", "a"):
             out[f"stochastic_torque.{k}"] = getattr(sp, k) if sp else nan
@@ -401,7 +412,8 @@ def _flatten_scene(scene: Any, seed: int | None) -> dict[str, Any]:
 def analyze_chunks(chunks: Iterable[tuple[np.ndarray, np.ndarray, np.ndarray]], *, kappa: float,
                    inertia: float, rate: float, options: AnalysisOptions | None = None,
                    resolution: float | None = None, scene: dict[str, Any] | None = None,
-                   progress: Callable[[int], None] | None = None) -> AnalysisResults:
+                   progress: Callable[[int], None] | None = None,
+                   bias_corrector: BootstrapCorrector | None = None) -> AnalysisResults:
     """Analyse encoder samples given as chunks ``(t, theta_d, phi)`` (s, rad, rad).
 
     Parameters
@@ -421,6 +433,9 @@ def analyze_chunks(chunks: Iterable[tuple[np.ndarray, np.ndarray, np.ndarray]], 
         Flat ``scene.*`` entries copied into the results.
     progress : callable, optional
         Called with the number of samples processed so far.
+    bias_corrector : BootstrapCorrector, optional
+        Corrects the likelihood fit by a parametric bootstrap of the
+        generative model (``shear_cell.analysis.bootstrap``); None: no correction.
     """
     opts = options or AnalysisOptions()
     if opts.velocity_threshold is not None:
@@ -440,11 +455,56 @@ def analyze_chunks(chunks: Iterable[tuple[np.ndarray, np.ndarray, np.ndarray]], 
     if acc.n < opts.window:
         raise AnalysisError(f"{acc.n} encoder samples, fewer than the estimator window ({opts.window})")
     acc.finish()
-    return _finalize(acc, kappa, inertia, rate, thr, opts, scene or {})
+    return _finalize(acc, kappa, inertia, rate, thr, opts, scene or {}, bias_corrector)
+
+
+def _likelihood_fit(acc: _Accumulator, gv: np.ndarray, fb: FrictionFit | None, inertia: float, rate: float,
+                    thr: float, opts: AnalysisOptions, m: int | None = None,
+                    max_points: int | None = None) -> tuple[LikelihoodFit, int]:
+    """The friction/landscape likelihood on the fine angle grid; returns (fit, grid-step multiple m).
+
+    The grid must not be much finer than the estimator's smoothing length in
+    angle (v_90 * window / rate): every m-th point is kept (a coarser
+    first-crossing grid), m >= 1, unless ``m`` is given.
+    """
+    fstep = opts.friction_grid_step
+    if m is None:
+        m = 1
+        if gv.size:
+            smooth = float(np.percentile(np.maximum(gv, 0.0), 90)) * opts.window / rate
+            m = max(1, math.ceil(smooth / (FRICTION_SMOOTHING_STEPS * fstep)))
+    n = max_points or opts.friction_max_points
+    ftau = np.concatenate(acc.f_tau)[::m][:n]
+    fv = np.concatenate(acc.f_v)[::m][:n]
+    start = {"tau0": fb.tau0, "gamma": max(fb.gamma, 1e-6), "omega0": fb.omega0} if fb is not None else None
+    return fit_friction_likelihood(ftau, fv, step=m * fstep, inertia=inertia, velocity_threshold=thr,
+                                   start=start), m
+
+
+def _bootstrap_likelihood(chunks: Iterable[tuple[np.ndarray, np.ndarray, np.ndarray]], kappa: float,
+                          inertia: float, rate: float, thr: float, opts: AnalysisOptions, m: int,
+                          factor: float) -> LikelihoodFit:
+    """The likelihood stage alone on a bootstrap record: same estimator, threshold, grid step m and point cap
+    (scaled by the record-length ``factor``) as the data's fit."""
+    acc = _Accumulator(kappa, inertia, rate, thr, opts)
+    for t, theta_d, phi in chunks:
+        acc.push(np.asarray(t, dtype=float), np.asarray(theta_d, dtype=float), np.asarray(phi, dtype=float))
+    acc.finish()
+    if not acc.f_tau:
+        raise AnalysisError("bootstrap record: no grid points")
+    fb = None
+    try:
+        fb = fit_friction(acc.fric.result(opts.friction_min_count))
+    except AnalysisError:
+        pass
+    lik, _ = _likelihood_fit(acc, np.empty(0), fb, inertia, rate, thr, opts, m=m,
+                             max_points=int(math.ceil(factor * opts.friction_max_points)))
+    return lik
 
 
 def _finalize(acc: _Accumulator, kappa: float, inertia: float, rate: float, thr: float,
-              opts: AnalysisOptions, scene: dict[str, Any]) -> AnalysisResults:
+              opts: AnalysisOptions, scene: dict[str, Any],
+              bias_corrector: BootstrapCorrector | None = None) -> AnalysisResults:
     notes: list[str] = []
     step = opts.grid_step
     gphi = np.concatenate(acc.g_phi) if acc.g_phi else np.empty(0)
@@ -486,7 +546,7 @@ def _finalize(acc: _Accumulator, kappa: float, inertia: float, rate: float, thr:
         except (AnalysisError, ParameterError) as err:
             notes.append(f"sum variable: {err}")
 
-    fb = fr = lik = None
+    fb = fr = lik = bc = None
     try:
         fb = fit_friction(acc.fric.result(opts.friction_min_count))
         if not fb.omega0_resolved:
@@ -501,23 +561,20 @@ def _finalize(acc: _Accumulator, kappa: float, inertia: float, rate: float, thr:
                      "steady sliding, where the velocity barely varies and the estimator smooths over a "
                      "long angle); friction.* from the binned fit")
     elif opts.friction_method == "likelihood" and acc.f_tau:
-        # the grid must not be much finer than the estimator's smoothing length in angle
-        # (v_90 * window / rate): keep every m-th point (a coarser first-crossing grid), m >= 1
-        fstep = opts.friction_grid_step
-        m = 1
-        if gv.size:
-            smooth = float(np.percentile(np.maximum(gv, 0.0), 90)) * opts.window / rate
-            m = max(1, math.ceil(smooth / (FRICTION_SMOOTHING_STEPS * fstep)))
-        ftau = np.concatenate(acc.f_tau)[::m][:opts.friction_max_points]
-        fv = np.concatenate(acc.f_v)[::m][:opts.friction_max_points]
-        if m > 1:
-            notes.append(f"friction likelihood: grid step {m * fstep:.3g} rad ({m} x friction_grid_step: the "
-                         f"estimator smooths over {smooth:.3g} rad at the 90th-percentile velocity)")
         try:
-            start = {"tau0": fb.tau0, "gamma": max(fb.gamma, 1e-6), "omega0": fb.omega0} if fb is not None else None
-            lik = fit_friction_likelihood(ftau, fv, step=m * fstep, inertia=inertia,
-                                          velocity_threshold=thr, start=start)
-            vmax = float(np.max(fv)) if fv.size else 0.0
+            lik, m = _likelihood_fit(acc, gv, fb, inertia, rate, thr, opts)
+            if m > 1:
+                notes.append(f"friction likelihood: grid step {lik.step:.3g} rad ({m} x friction_grid_step: the "
+                             "estimator smooths over several steps at the 90th-percentile velocity)")
+            if bias_corrector is not None:
+                try:
+                    bc = bias_corrector(lik, acc.t_last - acc.t_first,
+                                        lambda chunks: _bootstrap_likelihood(chunks, kappa, inertia, rate, thr, opts,
+                                                                             m, bias_corrector.factor))
+                    lik = replace(lik, errors={**lik.errors, **bc.errors}, **bc.corrected)
+                except AnalysisError as err:
+                    notes.append(f"friction likelihood: no bias correction ({err})")
+            vmax = float(np.max(np.concatenate(acc.f_v))) if acc.f_v else 0.0
             fr = lik.friction(fb.bins if fb is not None else acc.fric.result(1), bool(lik.omega0 < vmax))
             if not fr.omega0_resolved:
                 notes.append(f"friction: omega0 not resolved (likelihood fit {lik.omega0:.3g} rad/s above the "
@@ -557,7 +614,7 @@ def _finalize(acc: _Accumulator, kappa: float, inertia: float, rate: float, thr:
     vmean = (acc.phi_last - acc.phi_first) / span if span > 0 else math.nan
     return AnalysisResults(opts, kappa, inertia, rate, thr, acc.n, span, gphi, gtau, gv, tau_s, tq, det, sta,
                            stat_tau, ac, sv, fr, sp, events, durations, sizes, vel, float(vmean), scene,
-                           tuple(notes), None, ac_s, fb, lik)
+                           tuple(notes), None, ac_s, fb, lik, bc)
 
 
 def analyze_arrays(t: np.ndarray, theta_d: np.ndarray, phi: np.ndarray, *, kappa: float, inertia: float,
@@ -657,8 +714,15 @@ def analyze_bag(path: str | Path, *, options: AnalysisOptions | None = None, enc
                 yield ch["t"], ch["position"][:, i_m], ch["position"][:, i_p]
 
         cb = (lambda n: progress(n, total)) if progress is not None else None
+        corrector = None
+        if opts.friction_bias_correction == "bootstrap" and scene is not None:
+            corrector = BootstrapCorrector(scene, bootstrap_seed(bag.seed, opts.bootstrap_seed), opts.bootstrap_factor)
         res = analyze_chunks(gen(), kappa=float(kappa), inertia=float(inertia), rate=float(rate), options=opts,
-                             resolution=resolution, scene=_flatten_scene(scene, bag.seed), progress=cb)
+                             resolution=resolution, scene=_flatten_scene(scene, bag.seed), progress=cb,
+                             bias_corrector=corrector)
+        if opts.friction_bias_correction == "bootstrap" and scene is None and res.likelihood is not None:
+            res = replace(res, notes=res.notes + ("friction likelihood: no bias correction (the bag carries no "
+                                                  "scene to simulate the bootstrap from)",))
         return replace(res, recorded_torque=recorded) if recorded is not None else res
 
 

@@ -1,0 +1,220 @@
+"""Parametric-bootstrap bias correction of the friction/landscape likelihood fit.
+
+The likelihood of :func:`shear_cell.analysis.friction_fit.fit_friction_likelihood`
+is consistent for the true torque and velocity on the angle grid, but the
+analysis feeds it the torque estimator's output: angles quantized by the
+encoder and smoothed in *time* by the Savitzky-Golay window, so tau and v
+at a grid point are averages over an angle that varies with the velocity.
+That error is not modelled, and it biases the fit (``recovery`` scene,
+8000 s, 3 seeds: gamma +5 %, D -8 %; bench/recovery.py).
+
+The correction is a parametric bootstrap (Efron & Tibshirani, *An
+Introduction to the Bootstrap*, ch. 10) with a paired control: simulate the
+apparatus described by the bag's scene with the *fitted* parameters
+theta_hat, and fit the bootstrap record twice on the same grid -- from its
+encoder angles through the same estimator and likelihood (theta_enc), and
+from its ground-truth torque and velocity (theta_true). Both fits see the
+same landscape realization, so their difference is the estimator's bias at
+theta_hat with the landscape's statistical error cancelled (the plain
+bootstrap difference theta_enc - theta_hat carries it in full and doubled
+the spread of gamma over seeds). Subtracting it:
+
+    theta_corrected = theta_hat - (theta_enc - theta_true)          (tau0)
+    theta_corrected = theta_hat * theta_true / theta_enc           (gamma, omega0, D, a: > 0, corrected in log)
+
+What is not corrected is the likelihood's own bias on exact data (the
+ground-truth test: about 1 %). The standard errors are those of the data
+fit; the correction's own noise is small (paired) and not added.
+
+Needs the generative model: the bag's scene (spring, inertia, drive, encoder
+resolution, rate and jitter, integrator). A bag without a scene, or a scene
+whose landscape is not an OU process (the likelihood's model), is not
+corrected (the pipeline says so in the notes).
+"""
+from __future__ import annotations
+
+import math
+from collections.abc import Iterator
+from dataclasses import dataclass, replace
+from typing import Any
+
+import numpy as np
+
+from shear_cell.analysis.friction_fit import LikelihoodFit, fit_friction_likelihood
+from shear_cell.encoder.model import EncoderModel, EncoderSamples
+from shear_cell.errors import AnalysisError, ParameterError
+from shear_cell.estimator.resample import StreamingAngleResampler
+from shear_cell.plate.simulator import GroundTruth, Simulator
+from shear_cell.scenes import validate_scene
+from shear_cell.scenes.spec import Scene
+
+__all__ = ["CORRECTED", "BiasCorrection", "bootstrap_seed", "fitted_scene", "correct", "BootstrapCorrector"]
+
+#: Parameters corrected, and whether each is corrected in log (positive parameters) or linearly.
+CORRECTED: dict[str, bool] = {"tau0": False, "gamma": True, "omega0": True, "D": True, "a": True}
+#: Simulated seconds per chunk of the bootstrap run (memory bound only).
+_CHUNK = 50.0
+
+
+@dataclass(frozen=True)
+class BiasCorrection:
+    """One bootstrap correction.
+
+    Attributes
+    ----------
+    fitted : dict
+        theta_hat: the likelihood fit of the data (tau0 N m, gamma N m s/rad,
+        omega0 rad/s, D N^2 m^2/rad, a 1/rad).
+    bootstrap : dict
+        theta_enc: the same fit of the bootstrap record (simulated at
+        theta_hat) from its encoder angles.
+    bootstrap_truth : dict
+        theta_true: the fit of the same bootstrap record from its true
+        torque and velocity on the same grid.
+    corrected : dict
+        The bias-corrected values.
+    errors : dict
+        Standard errors of the corrected values.
+    factor : float
+        Bootstrap record length / data record length.
+    duration : float
+        Simulated bootstrap time (s).
+    seed : int
+        Seed of the bootstrap run (landscape and encoder jitter).
+    """
+
+    fitted: dict[str, float]
+    bootstrap: dict[str, float]
+    bootstrap_truth: dict[str, float]
+    corrected: dict[str, float]
+    errors: dict[str, float]
+    factor: float
+    duration: float
+    seed: int
+
+    @property
+    def bias(self) -> dict[str, float]:
+        """The estimator's bias: theta_enc / theta_true - 1 (positive parameters), theta_enc - theta_true (tau0)."""
+        b, t = self.bootstrap, self.bootstrap_truth
+        return {k: (b[k] - t[k]) if not log else b[k] / t[k] - 1.0 for k, log in CORRECTED.items()}
+
+
+def bootstrap_seed(data_seed: int | None, requested: int | None = None) -> int:
+    """The bootstrap run's seed: ``requested``, else one derived from the data's seed (never equal to it).
+
+    A bootstrap that reused the data's landscape would share its statistical
+    error and hide it; the derived seed is a SeedSequence child, so it is
+    reproducible and independent.
+    """
+    if requested is not None:
+        if int(requested) < 0:
+            raise ParameterError("analysis.bootstrap_seed", requested, "null or an integer >= 0")
+        return int(requested)
+    base = 0 if data_seed is None else int(data_seed)
+    return int(np.random.SeedSequence([base, 0xB0075]).generate_state(1, dtype=np.uint32)[0])
+
+
+def fitted_scene(scene: Scene, values: dict[str, float]) -> Scene:
+    """``scene`` with its friction law (log) and OU landscape replaced by the fitted ``values``.
+
+    Raises
+    ------
+    AnalysisError
+        The scene's friction law is not ``log`` or its landscape not ``ou``
+        (the likelihood's model: a bootstrap at other laws would not
+        describe the fitted model), or the fitted values are outside the
+        scene's ranges (e.g. gamma < 0 on a record where the weakening is
+        not resolved).
+    """
+    if scene.friction.law != "log":
+        raise AnalysisError(f"bootstrap: scene friction law {scene.friction.law!r} is not the fitted log law")
+    if scene.landscape.law != "ou":
+        raise AnalysisError(f"bootstrap: scene landscape law {scene.landscape.law!r} is not the fitted OU process")
+    fr = replace(scene.friction, tau0=float(values["tau0"]), gamma=float(values["gamma"]),
+                 omega0=float(values["omega0"]))
+    ls = replace(scene.landscape, D=float(values["D"]), a=float(values["a"]))
+    out = replace(scene, friction=fr, landscape=ls)
+    try:
+        validate_scene(out)
+    except ParameterError as err:
+        raise AnalysisError(f"bootstrap: the fitted parameters are not a valid scene ({err})") from err
+    return out
+
+
+def correct(fitted: dict[str, float], boot: dict[str, float], truth: dict[str, float],
+            errors: dict[str, float]) -> tuple[dict[str, float], dict[str, float]]:
+    """Subtract the paired bias ``boot - truth`` from ``fitted``; returns (corrected values, standard errors)."""
+    out, err = {}, {}
+    for k, log in CORRECTED.items():
+        th, tb, tt = float(fitted[k]), float(boot[k]), float(truth[k])
+        if log:
+            if not (th > 0 and tb > 0 and tt > 0):
+                raise AnalysisError(f"bootstrap: {k} fitted {th:.4g}, bootstrap {tb:.4g} (encoder) and "
+                                    f"{tt:.4g} (truth): not all > 0")
+            out[k] = th * tt / tb
+            err[k] = float(errors.get(k, math.nan)) * out[k] / th
+        else:
+            out[k] = th - (tb - tt)
+            err[k] = float(errors.get(k, math.nan))
+    return out, err
+
+
+class BootstrapCorrector:
+    """Callable used by the pipeline: ``corrector(fit, duration, analyse) -> BiasCorrection``.
+
+    Parameters
+    ----------
+    scene : Scene
+        The generative model of the record (from the bag).
+    seed : int
+        Bootstrap seed (see :func:`bootstrap_seed`).
+    factor : float
+        Bootstrap record length / data record length, >= 1.
+    """
+
+    def __init__(self, scene: Scene, seed: int, factor: float = 1.0) -> None:
+        if not (math.isfinite(factor) and factor >= 1.0):
+            raise ParameterError("analysis.bootstrap_factor", factor, "a length ratio >= 1")
+        self.scene = scene
+        self.seed = int(seed)
+        self.factor = float(factor)
+
+    def simulate(self, scene: Scene, duration: float) -> Iterator[tuple[GroundTruth, EncoderSamples]]:
+        """``(ground truth, encoder samples)`` of ``scene`` simulated for ``duration`` s, in chunks."""
+        sim = Simulator(scene, self.seed)
+        enc = EncoderModel(scene.encoder, self.seed)
+        n = max(1, math.ceil(duration / _CHUNK - 1e-12))
+        for k in range(1, n + 1):
+            gt = sim.run(duration if k == n else k * _CHUNK)
+            if len(gt.t):
+                yield gt, enc.push(gt.t, gt.theta_d, gt.phi, gt.omega_d, gt.v)
+
+    def __call__(self, fit: LikelihoodFit, duration: float, analyse: Any) -> BiasCorrection:
+        """Correct ``fit`` (of a record ``duration`` s long).
+
+        ``analyse(chunks) -> LikelihoodFit`` runs the same analysis
+        (estimator, grid, likelihood) on encoder chunks ``(t, theta_d, phi)``.
+        """
+        fitted = {k: float(getattr(fit, k)) for k in CORRECTED}
+        boot_duration = self.factor * float(duration)
+        scene = fitted_scene(self.scene, fitted)
+        grid = StreamingAngleResampler(fit.step, 2)
+        true_tau: list[np.ndarray] = []
+        true_v: list[np.ndarray] = []
+
+        def chunks() -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+            for gt, s in self.simulate(scene, boot_duration):
+                g = grid.push(gt.phi, gt.t, gt.tau, gt.v)
+                true_tau.append(g.values[0])
+                true_v.append(g.values[1])
+                yield s.t, s.theta_d, s.phi
+
+        star = analyse(chunks())
+        n = int(round(star.angle_span / fit.step)) + 1      # the same stretch of plate angle as the encoder fit
+        truth = fit_friction_likelihood(np.concatenate(true_tau)[:n], np.concatenate(true_v)[:n], step=fit.step,
+                                        inertia=scene.plate.inertia, velocity_threshold=fit.velocity_threshold,
+                                        start=fitted, noise=False, errors=False)
+        boot = {k: float(getattr(star, k)) for k in CORRECTED}
+        true = {k: float(getattr(truth, k)) for k in CORRECTED}
+        corrected, errors = correct(fitted, boot, true, fit.errors)
+        return BiasCorrection(fitted, boot, true, corrected, errors, self.factor, boot_duration, self.seed)

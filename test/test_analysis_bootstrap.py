@@ -1,0 +1,112 @@
+"""Parametric-bootstrap bias correction (shear_cell.analysis.bootstrap): the pieces.
+
+The end-to-end check (bags through the encoder model, the corrected values
+against the scene's parameters) is in test_analysis_recovery.py.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from shear_cell.analysis.bootstrap import CORRECTED, BootstrapCorrector, bootstrap_seed, correct, fitted_scene
+from shear_cell.analysis.friction_fit import LikelihoodFit
+from shear_cell.errors import AnalysisError, ParameterError
+from shear_cell.scenes import load_scene
+
+TRUE = {"tau0": 0.2, "gamma": 0.5, "omega0": 0.01, "D": 4e-4, "a": 2.0}
+
+
+def _fit(values: dict[str, float]) -> LikelihoodFit:
+    errs = {k: 0.01 * abs(v) for k, v in values.items()} | {"noise_std": math.nan}
+    return LikelihoodFit(values["tau0"], values["gamma"], values["omega0"], values["D"], values["a"], 1e-3, errs,
+                         2e-4, 3e-3, 1000, 1.0, 0.0)
+
+
+def test_correction_removes_the_paired_bias() -> None:
+    """An estimator with bias b on encoder data and none on exact data: at theta_hat = theta (1 + b) the
+    bootstrap's encoder fit is theta_true* (1 + b). The log correction returns theta exactly, whatever the
+    bootstrap record's own statistical error (theta_true* != theta_hat); tau0 (additive) likewise."""
+    b = {"gamma": 0.05, "omega0": -0.03, "D": -0.08, "a": 0.1}
+    hat = {k: TRUE[k] * (1 + b.get(k, 0.0)) for k in CORRECTED}
+    hat["tau0"] = TRUE["tau0"] + 0.004
+    noise = {"tau0": 0.003, "gamma": 0.97, "omega0": 1.02, "D": 1.1, "a": 0.8}    # the bootstrap record's luck
+    truth = {k: (hat[k] + noise[k]) if k == "tau0" else hat[k] * noise[k] for k in CORRECTED}
+    boot = {k: (truth[k] + 0.004) if k == "tau0" else truth[k] * (1 + b[k]) for k in CORRECTED}
+    corr, err = correct(hat, boot, truth, {k: 1.0 for k in CORRECTED})
+    for k in CORRECTED:
+        assert corr[k] == pytest.approx(TRUE[k], rel=1e-12), k
+    assert err["tau0"] == 1.0 and err["gamma"] == pytest.approx(1 / 1.05)
+    # an unbiased estimator is left alone
+    same, _ = correct(hat, truth, truth, {})
+    assert same == pytest.approx(hat)
+
+
+def test_correct_rejects_non_positive_values() -> None:
+    hat = dict(TRUE)
+    with pytest.raises(AnalysisError, match="gamma"):
+        correct(hat, {**hat, "gamma": -0.1}, hat, {})
+
+
+def test_seed_is_derived_reproducibly_and_never_the_data_seed() -> None:
+    seeds = [bootstrap_seed(s) for s in range(200)]
+    assert seeds == [bootstrap_seed(s) for s in range(200)]
+    assert all(s != d for d, s in enumerate(seeds))
+    assert len(set(seeds)) == 200
+    assert bootstrap_seed(None) == bootstrap_seed(0)
+    assert bootstrap_seed(7, requested=123) == 123
+    with pytest.raises(ParameterError, match="bootstrap_seed"):
+        bootstrap_seed(7, requested=-1)
+
+
+def test_fitted_scene_replaces_only_the_fitted_parameters() -> None:
+    scene = load_scene("recovery")
+    fit = {"tau0": 0.21, "gamma": 0.52, "omega0": 0.011, "D": 3.9e-4, "a": 2.2}
+    s = fitted_scene(scene, fit)
+    assert (s.friction.tau0, s.friction.gamma, s.friction.omega0) == (0.21, 0.52, 0.011)
+    assert (s.landscape.D, s.landscape.a) == (3.9e-4, 2.2)
+    assert (s.spring, s.plate, s.drive, s.encoder, s.integrator) == (
+        scene.spring, scene.plate, scene.drive, scene.encoder, scene.integrator)
+    with pytest.raises(AnalysisError, match="gamma"):
+        fitted_scene(scene, {**fit, "gamma": -0.003})        # weakening not resolved
+    with pytest.raises(AnalysisError, match="landscape law 'gamma'"):
+        fitted_scene(load_scene("paper_gamma"), fit)
+    with pytest.raises(AnalysisError, match="friction law 'linear'"):
+        fitted_scene(replace(scene, friction=replace(scene.friction, law="linear")), fit)
+
+
+def test_corrector_simulates_the_fitted_scene_and_fits_its_ground_truth() -> None:
+    """The bootstrap record is the fitted scene through the encoder model (same quantization and rate,
+    factor x the duration, its own seed); the analysis callback gets exactly those samples, and the
+    ground-truth fit of the same record recovers the fitted parameters (no encoder in between)."""
+    scene = load_scene("recovery", ["integrator.dt=0.001"])
+    corr = BootstrapCorrector(scene, seed=11, factor=1.5)
+    seen = {}
+    hat = {"tau0": 0.2, "gamma": 0.5, "omega0": 0.01, "D": 4e-4, "a": 2.0}
+
+    def analyse(chunks):
+        t, th, ph = (np.concatenate(c) for c in zip(*chunks))
+        seen.update(t=t, phi=ph, theta=th)
+        span = ph[-1] - ph[0]
+        return replace(_fit({k: v * 1.1 for k, v in hat.items()}), angle_span=span)
+
+    fit = replace(_fit(hat), step=2e-4, velocity_threshold=3.3e-3)
+    bc = corr(fit, 200.0, analyse)
+    t, phi = seen["t"], seen["phi"]
+    assert t[0] == 0.0 and t[-1] == pytest.approx(300.0, abs=1e-3)
+    assert np.median(np.diff(t)) == pytest.approx(1e-3)
+    ticks = phi / scene.encoder.resolution
+    assert np.allclose(ticks, np.round(ticks), atol=1e-6)                  # quantized angles
+    assert seen["theta"][-1] == pytest.approx(scene.drive.omega * 300.0, abs=2 * scene.encoder.resolution)
+    assert bc.duration == 300.0 and bc.seed == 11 and bc.factor == 1.5
+    # 300 s = 1.5 rad of exact data: the friction law within a few standard errors (gamma ~3 %)
+    assert bc.bootstrap_truth["gamma"] == pytest.approx(0.5, rel=0.12)
+    assert bc.bootstrap_truth["omega0"] == pytest.approx(0.01, rel=0.12)
+    span = seen["phi"][-1] - seen["phi"][0]      # tau0: the landscape's path average, sd sqrt(2 D / (a^2 L))
+    assert abs(bc.bootstrap_truth["tau0"] - 0.2) < 3 * np.sqrt(2 * 4e-4 / (4.0 * span))
+    assert bc.bias["gamma"] == pytest.approx(0.55 / bc.bootstrap_truth["gamma"] - 1)
+    assert bc.corrected["gamma"] == pytest.approx(0.5 * bc.bootstrap_truth["gamma"] / 0.55)
+    with pytest.raises(ParameterError, match="bootstrap_factor"):
+        BootstrapCorrector(scene, 1, factor=0.5)
