@@ -20,9 +20,14 @@ sqrt(2 / (a L)).
 Usage::
 
     python bench/recovery.py [--scene recovery] [--duration 8000] [--seeds 1 2 3] [--out bench/out]
-        [--set integrator.dt=0.001 ...] [--no-truth] [--no-bag]
+        [--set integrator.dt=0.001 ...] [--analysis-set bootstrap_factor=3 ...] [--no-truth] [--no-bag]
+        [--tag TAG]
 
-Writes ``recovery_<scene>.json`` under ``--out``.
+Writes ``recovery_<scene>[_TAG].json`` under ``--out``. The issue's bounds
+(tau0, gamma within 5 %, omega0, D, a within 15 %) need a record of many
+correlation angles for a: ``--set landscape.a=20 --tag a20`` (phi_c = 0.05
+rad: 800 correlation angles in 8000 s, sd of a ~5 %), while with the scene's
+a = 2 the 40 rad of travel leave a with a ~16 % statistical error.
 """
 from __future__ import annotations
 
@@ -36,6 +41,7 @@ from pathlib import Path
 import numpy as np
 
 from shear_cell.analysis.friction_fit import fit_friction_likelihood
+from shear_cell.analysis.options import AnalysisOptions, options_from_mapping, parse_option_items
 from shear_cell.analysis.pipeline import analyze_bag
 from shear_cell.estimator.resample import resample_on_angle
 from shear_cell.offline import simulate_to_bag
@@ -63,11 +69,11 @@ def fit_truth(scene, seed: int, duration: float, step: float, threshold: float) 
     return out
 
 
-def fit_bag(scene, seed: int, duration: float, workdir: Path) -> dict[str, dict]:
+def fit_bag(scene, seed: int, duration: float, workdir: Path, options: AnalysisOptions) -> dict[str, dict]:
     """Simulate through the encoder into a bag and analyse it."""
     path = workdir / f"bag_{seed}"
     simulate_to_bag(scene, seed, duration, path, progress=False)
-    res = analyze_bag(path).to_flat()
+    res = analyze_bag(path, options=options).to_flat()
     lik = {k: res[f"friction.{k}"] for k in ("tau0", "gamma", "omega0")}
     lik.update(D=res["stochastic_torque.likelihood.D"], a=res["stochastic_torque.likelihood.a"])
     lik["errors"] = {k: res[f"friction.{k}_err"] for k in ("tau0", "gamma", "omega0")}
@@ -91,8 +97,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--no-truth", action="store_true")
     ap.add_argument("--no-bag", action="store_true")
     ap.add_argument("--out", type=Path, default=Path("bench/out"))
+    ap.add_argument("--analysis-set", dest="analysis", action="append", default=[],
+                    help="analysis OPTION=VALUE (e.g. bootstrap_factor=3), repeatable")
+    ap.add_argument("--tag", default="", help="suffix of the output file name (e.g. a20 for --set landscape.a=20)")
     args = ap.parse_args(argv)
     scene = load_scene(args.scene, args.overrides)
+    options = options_from_mapping(parse_option_items(args.analysis, flag="--analysis-set"))
     true = truth_values(scene)
     rows: list[dict] = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -102,7 +112,7 @@ def main(argv: list[str] | None = None) -> int:
             if not args.no_truth:
                 fits.update(fit_truth(scene, seed, args.duration, args.step, args.threshold))
             if not args.no_bag:
-                fits.update(fit_bag(scene, seed, args.duration, Path(tmp)))
+                fits.update(fit_bag(scene, seed, args.duration, Path(tmp), options))
             for label, f in fits.items():
                 rel = {k: (f[k] - true[k]) / true[k] for k in KEYS}
                 a_err = math.sqrt(2 / (true["a"] * f["L"])) if f.get("L") else math.nan
@@ -121,8 +131,9 @@ def main(argv: list[str] | None = None) -> int:
         print(f"{stage:20s} " + " ".join(f"{k} {100 * v['mean_rel']:+6.1f}% (sd {100 * v['std_rel']:.1f}%)"
                                           for k, v in summary[stage].items()))
     args.out.mkdir(parents=True, exist_ok=True)
-    out = args.out / f"recovery_{args.scene}.json"
+    out = args.out / f"recovery_{args.scene}{'_' + args.tag if args.tag else ''}.json"
     out.write_text(json.dumps({"scene": args.scene, "duration": args.duration, "overrides": args.overrides,
+                               "analysis": args.analysis,
                                "true": true, "rows": rows, "summary": summary}, indent=1, default=float) + "\n")
     print(f"wrote {out}")
     return 0
