@@ -619,10 +619,13 @@ def _finalize(acc: _Accumulator, kappa: float, inertia: float, rate: float, thr:
 
 def analyze_arrays(t: np.ndarray, theta_d: np.ndarray, phi: np.ndarray, *, kappa: float, inertia: float,
                    rate: float | None = None, options: AnalysisOptions | None = None,
-                   resolution: float | None = None, chunk_size: int = 100_000) -> AnalysisResults:
+                   resolution: float | None = None, chunk_size: int = 100_000,
+                   bias_corrector: BootstrapCorrector | None = None) -> AnalysisResults:
     """Analyse encoder arrays (s, rad, rad) in memory; same code path as :func:`analyze_bag`.
 
-    ``rate`` defaults to ``(n - 1) / (t[-1] - t[0])``.
+    ``rate`` defaults to ``(n - 1) / (t[-1] - t[0])``. Arrays carry no scene:
+    pass ``bias_corrector=BootstrapCorrector(scene, seed)`` for the
+    bootstrap bias correction of the likelihood fit (see :func:`analyze_chunks`).
     """
     t = np.asarray(t, dtype=float)
     theta_d = np.asarray(theta_d, dtype=float)
@@ -639,7 +642,7 @@ def analyze_arrays(t: np.ndarray, theta_d: np.ndarray, phi: np.ndarray, *, kappa
             yield t[i:i + chunk_size], theta_d[i:i + chunk_size], phi[i:i + chunk_size]
 
     return analyze_chunks(gen(), kappa=kappa, inertia=inertia, rate=float(rate), options=options,
-                          resolution=resolution)
+                          resolution=resolution, bias_corrector=bias_corrector)
 
 
 def _joint_columns(names: tuple[str, ...], joints: tuple[str, str]) -> tuple[int, int]:
