@@ -13,11 +13,13 @@ resolution as in the experiment.
   (true torque and velocity): consistent, and biased without its
   velocity-sensitivity Jacobian; (2) from the bag data alone.
   Measured (bench/recovery.py, 8000 s = 40 rad, seeds 1-3): ground truth
-  gamma +1 %, omega0 +1 %; from the bag gamma +4.5 %, omega0 +1-2.5 %,
-  D -8 % (the Savitzky-Golay smoothing of the torque estimate in time, not
-  modelled by the likelihood, is the remaining bias), a within its
-  statistical error sqrt(2/(a L)) (16 % at L = 40 rad). The CI bag is
-  1500 s (about 7 rad): a is only checked against that statistical error.
+  gamma +1 %, omega0 +1 %; from the bag without correction gamma +5 %,
+  D -8 % (the Savitzky-Golay smoothing in time, not modelled by the
+  likelihood); with the paired bootstrap correction (the default) gamma
+  +2.4 +- 3.6 %, D -1.5 %, omega0 +0.5 %, and a within its statistical
+  error sqrt(2/(a L)) (16 % at L = 40 rad). The CI bag ``rough`` is 1500 s
+  (about 7 rad); ``short_corr`` (a = 20, 4000 s = 400 correlation angles)
+  resolves a to ~7 %.
 * Landscape (D, a) from the spectrum of tau_s = tau - tau_d(v), ``sliding``
   scene driven at 4 rad/s for 200 s (800 rad of plate angle, 1600
   correlation angles; the statistical error of a is about 6%).
