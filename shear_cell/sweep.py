@@ -8,6 +8,20 @@ is the paper's inertia sweep: slip-duration peak mode and mean vs I, with
 the fitted exponent (the paper finds sqrt(I)), and the power-law exponent
 vs I (the paper: no change).
 
+Slip-event statistics depend on the velocity threshold that delimits the
+events (physics.md). At the analysis default, the encoder's noise floor
+(3.3e-3 rad/s at 1 kHz, window 51), the landscape's micro-slips near the
+stick are events of their own; they broaden the short side of the duration
+PDF more at small I, and the Weibull fitted to the peak then has a shape
+that grows with I, so its mode grows faster than sqrt(I) (measured on
+``paper``: I^0.65-0.71 at the noise floor, I^0.58-0.60 at 0.01 rad/s, I^0.53
+at 0.02 rad/s; 2 seeds x 2400 s). Sweeps therefore delimit events at
+:data:`SWEEP_ANALYSIS_DEFAULTS` (``velocity_threshold=0.01`` rad/s: a tenth
+of ``paper``'s omega0, 2 % of its fastest slips, three times the noise
+floor), recorded as ``events.velocity_threshold`` in every row; an
+``--analysis-set velocity_threshold=...`` of the caller (``null``: the
+noise floor) replaces it.
+
 No ROS import; usable from a notebook.
 """
 from __future__ import annotations
@@ -28,9 +42,13 @@ import numpy as np
 
 from shear_cell.errors import ParameterError
 
+#: Analysis options every sweep starts from (the caller's items come after and win).
+SWEEP_ANALYSIS_DEFAULTS: tuple[str, ...] = ("velocity_threshold=0.01",)
+
 #: results.json keys kept for every sweep point (SI units).
 SWEEP_KEYS = (
     "events.count",
+    "events.velocity_threshold",
     "events.duration.peak_mode",
     "events.duration.peak_mean",
     "events.duration.log_mode",
@@ -198,6 +216,9 @@ def build_points(scene: str, key: str, values: Sequence[float], seeds: Sequence[
                  analysis: Sequence[str] = ()) -> list[SweepPoint]:
     """All (value, seed) points of a sweep, validated before any work.
 
+    ``analysis`` items (``OPTION=VALUE``) follow :data:`SWEEP_ANALYSIS_DEFAULTS`
+    and override them.
+
     Raises
     ------
     ParameterError
@@ -210,6 +231,7 @@ def build_points(scene: str, key: str, values: Sequence[float], seeds: Sequence[
         raise ParameterError("--duration", duration, "a simulated time > 0 s")
     if not seeds:
         raise ParameterError("--seeds", list(seeds), "at least one integer seed")
+    analysis = (*SWEEP_ANALYSIS_DEFAULTS, *analysis)
     analysis_options(analysis)  # fail before any work
     points = []
     for value in values:

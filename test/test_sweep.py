@@ -78,8 +78,11 @@ def test_dask_cluster_gives_the_same_rows_as_the_process_pool() -> None:
 def test_peak_mode_grows_as_sqrt_inertia() -> None:
     """The paper's law: the slip-duration peak grows as I^0.5 (here within 0.1).
 
-    The peak is located on the log-binned duration PDF (``log_mode``) and by the
-    Weibull mean; both exponents must be 0.5 +- 0.1. The runs use a 200 Hz
+    The peak is located by the mode and the mean of the Weibull fitted to the
+    durations (``events.duration.peak_mode``, ``peak_mean``) and on the
+    log-binned duration PDF (``log_mode``); all three exponents must be
+    0.5 +- 0.1. Events are delimited at the sweep's velocity threshold
+    (0.01 rad/s, sweep.SWEEP_ANALYSIS_DEFAULTS). The runs use a 200 Hz
     encoder with an 11-sample (55 ms) smoothing window, short against the
     half period (0.26 s at I = 0.0025).
     """
@@ -87,12 +90,25 @@ def test_peak_mode_grows_as_sqrt_inertia() -> None:
     points = build_points("paper", "plate.inertia", inertias, [1], 1200.0, FAST, ("window=11",))
     with open_executor("local", workers=2) as ex:
         res = run_sweep(points, ex)
-    for q in ("events.duration.log_mode", "events.duration.peak_mean"):
+    assert all(r["events.velocity_threshold"] == 0.01 for r in res.rows)
+    for q in ("events.duration.peak_mode", "events.duration.peak_mean", "events.duration.log_mode"):
         fit = res.fits[q]
         assert fit["n"] == len(inertias)
         assert fit["exponent"] == pytest.approx(0.5, abs=0.1), (q, res.rows)
     # the power-law exponent of the durations does not depend on I (the paper): finite everywhere
     assert all(np.isfinite(r["events.duration.exponent"]) for r in res.rows)
+
+
+def test_sweep_threshold_default_is_recorded_and_overridable() -> None:
+    from shear_cell.sweep import SWEEP_ANALYSIS_DEFAULTS, analysis_options
+
+    assert SWEEP_ANALYSIS_DEFAULTS == ("velocity_threshold=0.01",)
+    (p,) = build_points("paper", "plate.inertia", [0.01], [1], 10.0)
+    assert analysis_options(p.analysis).velocity_threshold == 0.01
+    (p,) = build_points("paper", "plate.inertia", [0.01], [1], 10.0, analysis=("velocity_threshold=null",))
+    assert analysis_options(p.analysis).velocity_threshold is None          # the encoder noise floor
+    (p,) = build_points("paper", "plate.inertia", [0.01], [1], 10.0, analysis=("velocity_threshold=0.02",))
+    assert analysis_options(p.analysis).velocity_threshold == 0.02
 
 
 def test_log_mode_finds_the_peak_of_a_log_binned_pdf() -> None:

@@ -19,7 +19,9 @@ def register(sub: argparse._SubParsersAction) -> None:  # noqa: SLF001 - argpars
     p.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",
                    help="override a scene parameter for every run (repeatable)")
     p.add_argument("--analysis-set", dest="analysis", action="append", default=[], metavar="OPTION=VALUE",
-                   help="analysis option for every run, e.g. window=11 (repeatable; see config/analysis.yaml)")
+                   help="analysis option for every run, e.g. window=11 (repeatable; see config/analysis.yaml). "
+                        "Sweeps delimit slip events at velocity_threshold=0.01 rad/s unless this sets it "
+                        "(null: the encoder noise floor); see shear_cell/sweep.py")
     p.add_argument("--executor", default="local",
                    help="'local' (process pool) or dask://HOST:PORT (default: %(default)s)")
     p.add_argument("--workers", type=int, default=None, help="local pool size (default: cores)")
