@@ -21,7 +21,7 @@ Usage::
 
     python bench/recovery.py [--scene recovery] [--duration 8000] [--seeds 1 2 3] [--out bench/out]
         [--set integrator.dt=0.001 ...] [--analysis-set bootstrap_factor=3 ...] [--no-truth] [--no-bag]
-        [--tag TAG]
+        [--in-memory] [--tag TAG]
 
 Writes ``recovery_<scene>[_TAG].json`` under ``--out``. The issue's bounds
 (tau0, gamma within 5 %, omega0, D, a within 15 %) need a record of many
@@ -42,9 +42,10 @@ import numpy as np
 
 from shear_cell.analysis.friction_fit import fit_friction_likelihood
 from shear_cell.analysis.options import AnalysisOptions, options_from_mapping, parse_option_items
-from shear_cell.analysis.pipeline import analyze_bag
+from shear_cell.analysis.bootstrap import BootstrapCorrector, bootstrap_seed
+from shear_cell.analysis.pipeline import analyze_bag, analyze_chunks
 from shear_cell.estimator.resample import resample_on_angle
-from shear_cell.offline import simulate_to_bag
+from shear_cell.offline import simulate_encoder, simulate_to_bag
 from shear_cell.plate.simulator import Simulator
 from shear_cell.scenes import load_scene
 
@@ -69,11 +70,26 @@ def fit_truth(scene, seed: int, duration: float, step: float, threshold: float) 
     return out
 
 
-def fit_bag(scene, seed: int, duration: float, workdir: Path, options: AnalysisOptions) -> dict[str, dict]:
-    """Simulate through the encoder into a bag and analyse it."""
-    path = workdir / f"bag_{seed}"
-    simulate_to_bag(scene, seed, duration, path, progress=False)
-    res = analyze_bag(path, options=options).to_flat()
+def analyze_in_memory(scene, seed: int, duration: float, options: AnalysisOptions):
+    """The bag path without the bag: ``offline.simulate_encoder`` yields the samples the bag would record
+    (test_analysis_recovery::test_in_memory_samples_equal_the_bag); same bootstrap seed as analyze_bag."""
+    corrector = None
+    if options.friction_bias_correction == "bootstrap":
+        corrector = BootstrapCorrector(scene, bootstrap_seed(seed, options.bootstrap_seed), options.bootstrap_factor)
+    chunks = ((s.t, s.theta_d, s.phi) for _, s in simulate_encoder(scene, seed, duration))
+    return analyze_chunks(chunks, kappa=scene.spring.kappa, inertia=scene.plate.inertia, rate=scene.encoder.rate,
+                          options=options, resolution=scene.encoder.resolution, bias_corrector=corrector)
+
+
+def fit_bag(scene, seed: int, duration: float, workdir: Path, options: AnalysisOptions,
+            in_memory: bool = False) -> dict[str, dict]:
+    """Simulate through the encoder into a bag (or in memory) and analyse it."""
+    if in_memory:
+        res = analyze_in_memory(scene, seed, duration, options).to_flat()
+    else:
+        path = workdir / f"bag_{seed}"
+        simulate_to_bag(scene, seed, duration, path, progress=False)
+        res = analyze_bag(path, options=options).to_flat()
     lik = {k: res[f"friction.{k}"] for k in ("tau0", "gamma", "omega0")}
     lik.update(D=res["stochastic_torque.likelihood.D"], a=res["stochastic_torque.likelihood.a"])
     lik["errors"] = {k: res[f"friction.{k}_err"] for k in ("tau0", "gamma", "omega0")}
@@ -99,6 +115,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--out", type=Path, default=Path("bench/out"))
     ap.add_argument("--analysis-set", dest="analysis", action="append", default=[],
                     help="analysis OPTION=VALUE (e.g. bootstrap_factor=3), repeatable")
+    ap.add_argument("--in-memory", action="store_true",
+                    help="skip the bag (same samples; for records too long to store: ~0.5 GB per 1000 s)")
     ap.add_argument("--tag", default="", help="suffix of the output file name (e.g. a20 for --set landscape.a=20)")
     args = ap.parse_args(argv)
     scene = load_scene(args.scene, args.overrides)
@@ -112,7 +130,7 @@ def main(argv: list[str] | None = None) -> int:
             if not args.no_truth:
                 fits.update(fit_truth(scene, seed, args.duration, args.step, args.threshold))
             if not args.no_bag:
-                fits.update(fit_bag(scene, seed, args.duration, Path(tmp), options))
+                fits.update(fit_bag(scene, seed, args.duration, Path(tmp), options, args.in_memory))
             for label, f in fits.items():
                 rel = {k: (f[k] - true[k]) / true[k] for k in KEYS}
                 a_err = math.sqrt(2 / (true["a"] * f["L"])) if f.get("L") else math.nan

@@ -14,7 +14,7 @@ from __future__ import annotations
 
 import math
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Protocol
@@ -32,7 +32,7 @@ from shear_cell.recording.writer import SCENE_KEY, SEED_KEY, BagWriter
 from shear_cell.scenes import scene_to_yaml, validate_scene
 from shear_cell.scenes.spec import Scene
 
-__all__ = ["DEFAULT_CHUNK", "TOPIC_ORDER", "OfflineResult", "simulate_to_bag"]
+__all__ = ["DEFAULT_CHUNK", "TOPIC_ORDER", "OfflineResult", "simulate_encoder", "simulate_to_bag"]
 
 #: Simulated seconds per chunk.
 DEFAULT_CHUNK = 10.0
@@ -170,6 +170,35 @@ def _check_inputs(duration: float, seed: int, chunk_duration: float, storage: st
     if out.exists():
         raise BagError(f"{out} exists already; refusing to overwrite it "
                        "(choose another --out or remove it)")
+
+
+def simulate_encoder(scene: Scene, seed: int, duration: float, *,
+                     chunk_duration: float = DEFAULT_CHUNK) -> Iterator[tuple[Any, EncoderSamples]]:
+    """``(ground truth, encoder samples)`` chunks of ``scene`` for ``duration`` s, in memory.
+
+    The same simulator, encoder model and seeds as :func:`simulate_to_bag`,
+    so the encoder samples equal what that bag records (for notebooks,
+    benchmarks and the analysis' bootstrap: no bag I/O).
+
+    Raises
+    ------
+    ParameterError
+        Bad scene, duration, seed or chunk duration (before any work).
+    """
+    if not (math.isfinite(duration) and duration > 0):
+        raise ParameterError("duration", duration, "a simulated time > 0 s")
+    if not (math.isfinite(chunk_duration) and chunk_duration > 0):
+        raise ParameterError("chunk_duration", chunk_duration, "a simulated time > 0 s")
+    if int(seed) < 0:
+        raise ParameterError("seed", seed, "an integer >= 0")
+    validate_scene(scene)
+    sim = _default_factory(scene, int(seed))
+    enc = EncoderModel(scene.encoder, int(seed))
+    n = max(1, math.ceil(duration / chunk_duration - 1e-12))
+    for k in range(1, n + 1):
+        gt = sim.run(duration if k == n else min(k * chunk_duration, duration))
+        if len(gt.t):
+            yield gt, enc.push(gt.t, gt.theta_d, gt.phi, gt.omega_d, gt.v)
 
 
 def simulate_to_bag(scene: Scene, seed: int, duration: float, out: str | Path, *,

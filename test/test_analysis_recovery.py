@@ -217,3 +217,29 @@ def test_cli_analyze_writes_results_and_report(bags, tmp_path, capsys) -> None:
     assert (out / "report.html").stat().st_size > 10_000 and (out / "friction_law.png").is_file()
     assert "report:" in capsys.readouterr().out
     assert main(["analyze", str(bags["smooth"]), "--out", str(out), "--set", "window=20"]) == 2
+
+
+def test_in_memory_samples_equal_the_bag(bags) -> None:
+    """offline.simulate_encoder (no bag I/O: the bootstrap's and the long benchmarks' path) yields exactly
+    the encoder samples the bag records (times to the bag's 1 ns stamps, angles bit for bit), and the
+    analysis of both agrees (to the ns rounding of the stamps)."""
+    from shear_cell.analysis.pipeline import analyze_chunks
+    from shear_cell.offline import simulate_encoder
+    from shear_cell.recording.reader import BagReader
+
+    scene = load_scene("recovery", FAST + ["landscape.law=none"])
+    with BagReader(bags["smooth_mcap"]) as bag:
+        rec = bag.read_all("/encoder/joint_states")
+    parts = [s for _, s in simulate_encoder(scene, 5, 60.0)]
+    t = np.concatenate([p.t for p in parts])
+    assert t.size == rec["t"].size
+    assert np.max(np.abs(t - rec["t"])) < 1e-9
+    assert np.array_equal(np.concatenate([p.theta_d for p in parts]), rec["position"][:, 0])
+    assert np.array_equal(np.concatenate([p.phi for p in parts]), rec["position"][:, 1])
+    a = analyze_bag(bags["smooth_mcap"]).to_flat()
+    b = analyze_chunks(((p.t, p.theta_d, p.phi) for p in parts), kappa=scene.spring.kappa,
+                       inertia=scene.plate.inertia, rate=scene.encoder.rate,
+                       resolution=scene.encoder.resolution).to_flat()
+    for k in ("events.count", "friction.binned.gamma", "friction.gamma", "friction.omega0", "torque.mean",
+              "events.duration.peak_mean"):
+        assert b[k] == pytest.approx(a[k], rel=1e-6), k

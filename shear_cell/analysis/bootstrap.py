@@ -41,10 +41,11 @@ from typing import Any
 import numpy as np
 
 from shear_cell.analysis.friction_fit import LikelihoodFit, fit_friction_likelihood
-from shear_cell.encoder.model import EncoderModel, EncoderSamples
+from shear_cell.encoder.model import EncoderSamples
 from shear_cell.errors import AnalysisError, ParameterError
 from shear_cell.estimator.resample import StreamingAngleResampler
-from shear_cell.plate.simulator import GroundTruth, Simulator
+from shear_cell.offline import simulate_encoder
+from shear_cell.plate.simulator import GroundTruth
 from shear_cell.scenes import validate_scene
 from shear_cell.scenes.spec import Scene
 
@@ -181,13 +182,7 @@ class BootstrapCorrector:
 
     def simulate(self, scene: Scene, duration: float) -> Iterator[tuple[GroundTruth, EncoderSamples]]:
         """``(ground truth, encoder samples)`` of ``scene`` simulated for ``duration`` s, in chunks."""
-        sim = Simulator(scene, self.seed)
-        enc = EncoderModel(scene.encoder, self.seed)
-        n = max(1, math.ceil(duration / _CHUNK - 1e-12))
-        for k in range(1, n + 1):
-            gt = sim.run(duration if k == n else k * _CHUNK)
-            if len(gt.t):
-                yield gt, enc.push(gt.t, gt.theta_d, gt.phi, gt.omega_d, gt.v)
+        return simulate_encoder(scene, self.seed, duration, chunk_duration=_CHUNK)
 
     def __call__(self, fit: LikelihoodFit, duration: float, analyse: Any) -> BiasCorrection:
         """Correct ``fit`` (of a record ``duration`` s long).
