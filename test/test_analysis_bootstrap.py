@@ -110,3 +110,15 @@ def test_corrector_simulates_the_fitted_scene_and_fits_its_ground_truth() -> Non
     assert bc.corrected["gamma"] == pytest.approx(0.5 * bc.bootstrap_truth["gamma"] / 0.55)
     with pytest.raises(ParameterError, match="bootstrap_factor"):
         BootstrapCorrector(scene, 1, factor=0.5)
+
+
+def test_correction_refuses_a_degenerate_bootstrap_fit() -> None:
+    """A bootstrap fit on the a -> 0 ridge (tau0 traded against the landscape's level) is not a bias:
+    refused with the parameter named, rather than applied."""
+    hat = dict(TRUE)
+    with pytest.raises(AnalysisError, match="a bias factor"):
+        correct(hat, {**hat, "a": 1e-6}, hat, {})
+    with pytest.raises(AnalysisError, match="tau0 bias"):
+        correct(hat, {**hat, "tau0": 1.1}, hat, {})
+    ok, _ = correct(hat, {**hat, "a": 2.4}, hat, {})          # a 20 % bias is a bias
+    assert ok["a"] == pytest.approx(2.0 * 2.0 / 2.4)

@@ -49,10 +49,15 @@ from shear_cell.plate.simulator import GroundTruth
 from shear_cell.scenes import validate_scene
 from shear_cell.scenes.spec import Scene
 
-__all__ = ["CORRECTED", "BiasCorrection", "bootstrap_seed", "fitted_scene", "correct", "BootstrapCorrector"]
+__all__ = ["CORRECTED", "MAX_BIAS_FACTOR", "MAX_TAU0_BIAS", "BiasCorrection", "bootstrap_seed", "fitted_scene", "correct", "BootstrapCorrector"]
 
 #: Parameters corrected, and whether each is corrected in log (positive parameters) or linearly.
 CORRECTED: dict[str, bool] = {"tau0": False, "gamma": True, "omega0": True, "D": True, "a": True}
+#: A bootstrap whose estimated bias of a positive parameter exceeds this factor (either way), or whose tau0
+#: bias exceeds MAX_TAU0_BIAS x tau0, is refused: a fit on the degenerate a -> 0 ridge, not a bias (the
+#: estimator's real biases are ~10 %; a on a short record scatters by tens of %).
+MAX_BIAS_FACTOR = 3.0
+MAX_TAU0_BIAS = 0.5
 #: Simulated seconds per chunk of the bootstrap run (memory bound only).
 _CHUNK = 50.0
 
@@ -152,9 +157,17 @@ def correct(fitted: dict[str, float], boot: dict[str, float], truth: dict[str, f
             if not (th > 0 and tb > 0 and tt > 0):
                 raise AnalysisError(f"bootstrap: {k} fitted {th:.4g}, bootstrap {tb:.4g} (encoder) and "
                                     f"{tt:.4g} (truth): not all > 0")
+            if not 1 / MAX_BIAS_FACTOR <= tb / tt <= MAX_BIAS_FACTOR:
+                raise AnalysisError(f"bootstrap: {k} bias factor {tb / tt:.4g} (encoder {tb:.4g} / truth "
+                                    f"{tt:.4g}) outside [1/{MAX_BIAS_FACTOR}, {MAX_BIAS_FACTOR}]: a degenerate "
+                                    "bootstrap fit, not a bias")
             out[k] = th * tt / tb
             err[k] = float(errors.get(k, math.nan)) * out[k] / th
         else:
+            if not abs(tb - tt) <= MAX_TAU0_BIAS * abs(th):
+                raise AnalysisError(f"bootstrap: {k} bias {tb - tt:.4g} (encoder {tb:.4g} - truth {tt:.4g}) "
+                                    f"beyond {MAX_TAU0_BIAS:.0%} of the fit {th:.4g}: a degenerate "
+                                    "bootstrap fit, not a bias")
             out[k] = th - (tb - tt)
             err[k] = float(errors.get(k, math.nan))
     return out, err

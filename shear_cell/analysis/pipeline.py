@@ -460,12 +460,14 @@ def analyze_chunks(chunks: Iterable[tuple[np.ndarray, np.ndarray, np.ndarray]], 
 
 def _likelihood_fit(acc: _Accumulator, gv: np.ndarray, fb: FrictionFit | None, inertia: float, rate: float,
                     thr: float, opts: AnalysisOptions, m: int | None = None,
-                    max_points: int | None = None) -> tuple[LikelihoodFit, int]:
+                    max_points: int | None = None,
+                    start: dict[str, float] | None = None) -> tuple[LikelihoodFit, int]:
     """The friction/landscape likelihood on the fine angle grid; returns (fit, grid-step multiple m).
 
     The grid must not be much finer than the estimator's smoothing length in
     angle (v_90 * window / rate): every m-th point is kept (a coarser
-    first-crossing grid), m >= 1, unless ``m`` is given.
+    first-crossing grid), m >= 1, unless ``m`` is given. The optimizer starts
+    from ``start``, else from the binned fit ``fb``.
     """
     fstep = opts.friction_grid_step
     if m is None:
@@ -476,29 +478,27 @@ def _likelihood_fit(acc: _Accumulator, gv: np.ndarray, fb: FrictionFit | None, i
     n = max_points or opts.friction_max_points
     ftau = np.concatenate(acc.f_tau)[::m][:n]
     fv = np.concatenate(acc.f_v)[::m][:n]
-    start = {"tau0": fb.tau0, "gamma": max(fb.gamma, 1e-6), "omega0": fb.omega0} if fb is not None else None
+    if start is None and fb is not None:
+        start = {"tau0": fb.tau0, "gamma": max(fb.gamma, 1e-6), "omega0": fb.omega0}
     return fit_friction_likelihood(ftau, fv, step=m * fstep, inertia=inertia, velocity_threshold=thr,
                                    start=start), m
 
 
 def _bootstrap_likelihood(chunks: Iterable[tuple[np.ndarray, np.ndarray, np.ndarray]], kappa: float,
                           inertia: float, rate: float, thr: float, opts: AnalysisOptions, m: int,
-                          factor: float) -> LikelihoodFit:
+                          factor: float, start: dict[str, float]) -> LikelihoodFit:
     """The likelihood stage alone on a bootstrap record: same estimator, threshold, grid step m and point cap
-    (scaled by the record-length ``factor``) as the data's fit."""
+    (scaled by the record-length ``factor``) as the data's fit, started from the data's fit ``start`` (the
+    parameters the record was simulated with: the binned start can lead the simplex to the a -> 0
+    ridge, where tau0 and the landscape's level trade off)."""
     acc = _Accumulator(kappa, inertia, rate, thr, opts)
     for t, theta_d, phi in chunks:
         acc.push(np.asarray(t, dtype=float), np.asarray(theta_d, dtype=float), np.asarray(phi, dtype=float))
     acc.finish()
     if not acc.f_tau:
         raise AnalysisError("bootstrap record: no grid points")
-    fb = None
-    try:
-        fb = fit_friction(acc.fric.result(opts.friction_min_count))
-    except AnalysisError:
-        pass
-    lik, _ = _likelihood_fit(acc, np.empty(0), fb, inertia, rate, thr, opts, m=m,
-                             max_points=int(math.ceil(factor * opts.friction_max_points)))
+    lik, _ = _likelihood_fit(acc, np.empty(0), None, inertia, rate, thr, opts, m=m,
+                             max_points=int(math.ceil(factor * opts.friction_max_points)), start=start)
     return lik
 
 
@@ -569,8 +569,9 @@ def _finalize(acc: _Accumulator, kappa: float, inertia: float, rate: float, thr:
             if bias_corrector is not None:
                 try:
                     bc = bias_corrector(lik, acc.t_last - acc.t_first,
-                                        lambda chunks: _bootstrap_likelihood(chunks, kappa, inertia, rate, thr, opts,
-                                                                             m, bias_corrector.factor))
+                                        lambda chunks: _bootstrap_likelihood(
+                                            chunks, kappa, inertia, rate, thr, opts, m, bias_corrector.factor,
+                                            {k: getattr(lik, k) for k in (*CORRECTED, "noise_std")}))
                     lik = replace(lik, errors={**lik.errors, **bc.errors}, **bc.corrected)
                 except AnalysisError as err:
                     notes.append(f"friction likelihood: no bias correction ({err})")
