@@ -49,7 +49,8 @@ from shear_cell.plate.simulator import GroundTruth
 from shear_cell.scenes import validate_scene
 from shear_cell.scenes.spec import Scene
 
-__all__ = ["CORRECTED", "MAX_BIAS_FACTOR", "MAX_TAU0_BIAS", "BiasCorrection", "bootstrap_seed", "fitted_scene", "correct", "BootstrapCorrector"]
+__all__ = ["CORRECTED", "MAX_BIAS_FACTOR", "MAX_TAU0_BIAS", "BiasCorrection", "BootstrapCorrector",
+           "bootstrap_seed", "correct", "fitted_scene"]
 
 #: Parameters corrected, and whether each is corrected in log (positive parameters) or linearly.
 CORRECTED: dict[str, bool] = {"tau0": False, "gamma": True, "omega0": True, "D": True, "a": True}
@@ -117,7 +118,8 @@ def bootstrap_seed(data_seed: int | None, requested: int | None = None) -> int:
             raise ParameterError("analysis.bootstrap_seed", requested, "null or an integer >= 0")
         return int(requested)
     base = 0 if data_seed is None else int(data_seed)
-    return int(np.random.SeedSequence([base, 0xB0075]).generate_state(1, dtype=np.uint32)[0])
+    seed = int(np.random.SeedSequence([base, 0xB0075]).generate_state(1, dtype=np.uint32)[0])
+    return seed + 1 if seed == base else seed
 
 
 def fitted_scene(scene: Scene, values: dict[str, float]) -> Scene:
