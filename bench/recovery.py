@@ -75,7 +75,8 @@ def analyze_in_memory(scene, seed: int, duration: float, options: AnalysisOption
     (test_analysis_recovery::test_in_memory_samples_equal_the_bag); same bootstrap seed as analyze_bag."""
     corrector = None
     if options.friction_bias_correction == "bootstrap":
-        corrector = BootstrapCorrector(scene, bootstrap_seed(seed, options.bootstrap_seed), options.bootstrap_factor)
+        corrector = BootstrapCorrector(scene, bootstrap_seed(seed, options.bootstrap_seed), options.bootstrap_factor,
+                                       options.bootstrap_iterations)
     chunks = ((s.t, s.theta_d, s.phi) for _, s in simulate_encoder(scene, seed, duration))
     return analyze_chunks(chunks, kappa=scene.spring.kappa, inertia=scene.plate.inertia, rate=scene.encoder.rate,
                           options=options, resolution=scene.encoder.resolution, bias_corrector=corrector)

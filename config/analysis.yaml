@@ -26,6 +26,7 @@ friction_grid_step: 2.0e-4   # angle grid of the likelihood fit (rad); must reso
 friction_max_points: 300000  # grid points used by the likelihood fit, at most
 friction_bias_correction: bootstrap  # bootstrap (parametric bootstrap of the bag's scene at the fit) | none
 bootstrap_factor: 1.0        # bootstrap record length / data record length (>= 1)
+bootstrap_iterations: 1      # 1: bias at the fit; n: re-evaluated at the corrected values (n simulations)
 bootstrap_seed: null         # null: derived from the bag's seed (recorded in results.json)
 powerlaw_min_tail: 30    # smallest tail of the Clauset fit
 weibull_lower: 0.0       # Weibull peak fit uses values >= this (s for durations, rad for sizes)

@@ -122,3 +122,25 @@ def test_correction_refuses_a_degenerate_bootstrap_fit() -> None:
         correct(hat, {**hat, "tau0": 1.1}, hat, {})
     ok, _ = correct(hat, {**hat, "a": 2.4}, hat, {})          # a 20 % bias is a bias
     assert ok["a"] == pytest.approx(2.0 * 2.0 / 2.4)
+
+
+def test_iterated_correction_re_evaluates_the_bias_at_the_corrected_values() -> None:
+    """iterations = 2: the second bias is evaluated at the first corrected values. With a bias that depends on
+    gamma (factor 1 + (gamma - 0.4)), the fixed point arithmetic is known: 0.5 -> 0.5/1.1 -> 0.5/(1 + 0.5/1.1 - 0.4)."""
+    scene = load_scene("recovery")
+    hat = {"tau0": 0.2, "gamma": 0.5, "omega0": 0.01, "D": 4e-4, "a": 2.0}
+    corr = BootstrapCorrector(scene, seed=3, iterations=2)
+    simulated = []
+
+    def paired(values, fit_, duration, analyse):        # stands in for simulate + the two fits
+        simulated.append(dict(values))
+        return {**values, "gamma": values["gamma"] * (1 + values["gamma"] - 0.4)}, dict(values)
+
+    corr.paired_fits = paired
+    bc = corr(_fit(hat), 100.0, analyse=None)
+    assert len(simulated) == 2 and simulated[0] == hat
+    assert simulated[1]["gamma"] == pytest.approx(0.5 / 1.1)
+    assert bc.corrected["gamma"] == pytest.approx(0.5 / (1 + 0.5 / 1.1 - 0.4))
+    assert bc.corrected["D"] == pytest.approx(4e-4)
+    with pytest.raises(ParameterError, match="bootstrap_iterations"):
+        BootstrapCorrector(scene, 1, iterations=0)

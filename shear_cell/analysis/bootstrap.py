@@ -186,34 +186,36 @@ class BootstrapCorrector:
         Bootstrap seed (see :func:`bootstrap_seed`).
     factor : float
         Bootstrap record length / data record length, >= 1.
+    iterations : int
+        1: the bias is evaluated at the fitted values. n > 1: evaluated again
+        at the previous corrected values (same seed each time), for a bias
+        that depends on the parameters; each iteration is one more simulation.
     """
 
-    def __init__(self, scene: Scene, seed: int, factor: float = 1.0) -> None:
+    def __init__(self, scene: Scene, seed: int, factor: float = 1.0, iterations: int = 1) -> None:
         if not (math.isfinite(factor) and factor >= 1.0):
             raise ParameterError("analysis.bootstrap_factor", factor, "a length ratio >= 1")
+        if not (isinstance(iterations, int) and iterations >= 1):
+            raise ParameterError("analysis.bootstrap_iterations", iterations, "an integer >= 1")
         self.scene = scene
         self.seed = int(seed)
         self.factor = float(factor)
+        self.iterations = iterations
 
     def simulate(self, scene: Scene, duration: float) -> Iterator[tuple[GroundTruth, EncoderSamples]]:
         """``(ground truth, encoder samples)`` of ``scene`` simulated for ``duration`` s, in chunks."""
         return simulate_encoder(scene, self.seed, duration, chunk_duration=_CHUNK)
 
-    def __call__(self, fit: LikelihoodFit, duration: float, analyse: Any) -> BiasCorrection:
-        """Correct ``fit`` (of a record ``duration`` s long).
-
-        ``analyse(chunks) -> LikelihoodFit`` runs the same analysis
-        (estimator, grid, likelihood) on encoder chunks ``(t, theta_d, phi)``.
-        """
-        fitted = {k: float(getattr(fit, k)) for k in CORRECTED}
-        boot_duration = self.factor * float(duration)
-        scene = fitted_scene(self.scene, fitted)
+    def paired_fits(self, values: dict[str, float], fit: LikelihoodFit, duration: float,
+                    analyse: Any) -> tuple[dict[str, float], dict[str, float]]:
+        """Simulate the scene at ``values`` for ``duration`` s; return (encoder fit, ground-truth fit) values."""
+        scene = fitted_scene(self.scene, values)
         grid = StreamingAngleResampler(fit.step, 2)
         true_tau: list[np.ndarray] = []
         true_v: list[np.ndarray] = []
 
         def chunks() -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-            for gt, s in self.simulate(scene, boot_duration):
+            for gt, s in self.simulate(scene, duration):
                 g = grid.push(gt.phi, gt.t, gt.tau, gt.v)
                 true_tau.append(g.values[0])
                 true_v.append(g.values[1])
@@ -223,8 +225,20 @@ class BootstrapCorrector:
         n = int(round(star.angle_span / fit.step)) + 1      # the same stretch of plate angle as the encoder fit
         truth = fit_friction_likelihood(np.concatenate(true_tau)[:n], np.concatenate(true_v)[:n], step=fit.step,
                                         inertia=scene.plate.inertia, velocity_threshold=fit.velocity_threshold,
-                                        start=fitted, noise=False, errors=False)
-        boot = {k: float(getattr(star, k)) for k in CORRECTED}
-        true = {k: float(getattr(truth, k)) for k in CORRECTED}
-        corrected, errors = correct(fitted, boot, true, fit.errors)
+                                        start=values, noise=False, errors=False)
+        return {k: float(getattr(star, k)) for k in CORRECTED}, {k: float(getattr(truth, k)) for k in CORRECTED}
+
+    def __call__(self, fit: LikelihoodFit, duration: float, analyse: Any) -> BiasCorrection:
+        """Correct ``fit`` (of a record ``duration`` s long).
+
+        ``analyse(chunks) -> LikelihoodFit`` runs the same analysis
+        (estimator, grid, likelihood) on encoder chunks ``(t, theta_d, phi)``.
+        """
+        fitted = {k: float(getattr(fit, k)) for k in CORRECTED}
+        boot_duration = self.factor * float(duration)
+        current = fitted
+        for _ in range(self.iterations):
+            boot, true = self.paired_fits(current, fit, boot_duration, analyse)
+            corrected, errors = correct(fitted, boot, true, fit.errors)
+            current = corrected
         return BiasCorrection(fitted, boot, true, corrected, errors, self.factor, boot_duration, self.seed)

@@ -81,6 +81,9 @@ class AnalysisOptions:
         Bootstrap record length / data record length (>= 1). The correction
         is a paired difference on one bootstrap record (encoder fit minus
         ground-truth fit), whose landscape noise cancels: 1 is enough.
+    bootstrap_iterations : int
+        1: the bias is evaluated at the fitted values; n > 1: re-evaluated at
+        the previous corrected values (one more simulation each).
     bootstrap_seed : int or None
         Seed of the bootstrap run; None: derived from the bag's seed (never
         equal to it; recorded as ``friction.likelihood.bootstrap.seed``).
@@ -120,6 +123,7 @@ class AnalysisOptions:
     friction_max_points: int = 300_000
     friction_bias_correction: str = "bootstrap"
     bootstrap_factor: float = 1.0
+    bootstrap_iterations: int = 1
     bootstrap_seed: int | None = None
     powerlaw_min_tail: int = 30
     weibull_lower: float = 0.0
@@ -155,6 +159,8 @@ class AnalysisOptions:
         check("friction_grid_step", self.friction_grid_step > 0, "a grid step > 0 (rad)")
         check("friction_bias_correction", self.friction_bias_correction in ("bootstrap", "none"), "bootstrap | none")
         check("bootstrap_factor", self.bootstrap_factor >= 1, "a record-length ratio >= 1")
+        check("bootstrap_iterations", isinstance(self.bootstrap_iterations, int) and self.bootstrap_iterations >= 1,
+              "an integer >= 1")
         check("bootstrap_seed", self.bootstrap_seed is None or (isinstance(self.bootstrap_seed, int)
                                                                 and self.bootstrap_seed >= 0),
               "null or an integer >= 0")

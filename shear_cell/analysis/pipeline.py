@@ -720,7 +720,8 @@ def analyze_bag(path: str | Path, *, options: AnalysisOptions | None = None, enc
         cb = (lambda n: progress(n, total)) if progress is not None else None
         corrector = None
         if opts.friction_bias_correction == "bootstrap" and scene is not None:
-            corrector = BootstrapCorrector(scene, bootstrap_seed(bag.seed, opts.bootstrap_seed), opts.bootstrap_factor)
+            corrector = BootstrapCorrector(scene, bootstrap_seed(bag.seed, opts.bootstrap_seed), opts.bootstrap_factor,
+                                           opts.bootstrap_iterations)
         res = analyze_chunks(gen(), kappa=float(kappa), inertia=float(inertia), rate=float(rate), options=opts,
                              resolution=resolution, scene=_flatten_scene(scene, bag.seed), progress=cb,
                              bias_corrector=corrector)
