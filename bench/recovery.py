@@ -42,7 +42,7 @@ import numpy as np
 
 from shear_cell.analysis.friction_fit import fit_friction_likelihood
 from shear_cell.analysis.options import AnalysisOptions, options_from_mapping, parse_option_items
-from shear_cell.analysis.bootstrap import BootstrapCorrector, bootstrap_seed
+from shear_cell.analysis.bootstrap import corrector_for
 from shear_cell.analysis.pipeline import analyze_bag, analyze_chunks
 from shear_cell.estimator.resample import resample_on_angle
 from shear_cell.offline import simulate_encoder, simulate_to_bag
@@ -73,10 +73,7 @@ def fit_truth(scene, seed: int, duration: float, step: float, threshold: float) 
 def analyze_in_memory(scene, seed: int, duration: float, options: AnalysisOptions):
     """The bag path without the bag: ``offline.simulate_encoder`` yields the samples the bag would record
     (test_analysis_recovery::test_in_memory_samples_equal_the_bag); same bootstrap seed as analyze_bag."""
-    corrector = None
-    if options.friction_bias_correction == "bootstrap":
-        corrector = BootstrapCorrector(scene, bootstrap_seed(seed, options.bootstrap_seed), options.bootstrap_factor,
-                                       options.bootstrap_iterations)
+    corrector = corrector_for(scene, seed, options)
     chunks = ((s.t, s.theta_d, s.phi) for _, s in simulate_encoder(scene, seed, duration))
     return analyze_chunks(chunks, kappa=scene.spring.kappa, inertia=scene.plate.inertia, rate=scene.encoder.rate,
                           options=options, resolution=scene.encoder.resolution, bias_corrector=corrector)

@@ -158,18 +158,33 @@ def _write_sorted(bag: BagWriter, stamps: list[NDArray[np.int64]], cdrs: list[li
     bag.write_batch(TOPIC_ORDER, k_all[perm], t_all[perm], [flat[i] for i in perm.tolist()])
 
 
-def _check_inputs(duration: float, seed: int, chunk_duration: float, storage: str, out: Path) -> None:
+def _check_run(duration: float, seed: int, chunk_duration: float) -> None:
     if isinstance(duration, bool) or not isinstance(duration, (int, float)) or not (math.isfinite(duration) and duration > 0):
         raise ParameterError("--duration", duration, "a finite number of seconds > 0")
     if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or seed < 0:
         raise ParameterError("--seed", seed, "an integer >= 0")
     if not (math.isfinite(chunk_duration) and chunk_duration > 0):
         raise ParameterError("chunk_duration", chunk_duration, "a finite number of seconds > 0")
+
+
+def _check_inputs(duration: float, seed: int, chunk_duration: float, storage: str, out: Path) -> None:
+    _check_run(duration, seed, chunk_duration)
     if storage not in ("mcap", "sqlite3"):
         raise ParameterError("--storage", storage, "one of 'mcap', 'sqlite3'")
     if out.exists():
         raise BagError(f"{out} exists already; refusing to overwrite it "
                        "(choose another --out or remove it)")
+
+
+def _run_chunks(sim: _Simulator, encoder: EncoderModel, duration: float,
+                chunk_duration: float) -> Iterator[tuple[float, Any, EncoderSamples]]:
+    """``(t_end, ground truth, encoder samples)`` per non-empty chunk of ``chunk_duration`` simulated seconds."""
+    n_chunks = max(1, math.ceil(duration / chunk_duration - 1e-12))
+    for k in range(1, n_chunks + 1):
+        t_end = duration if k == n_chunks else min(k * chunk_duration, duration)
+        gt = sim.run(t_end)
+        if len(gt.t):
+            yield t_end, gt, encoder.push(gt.t, gt.theta_d, gt.phi, gt.omega_d, gt.v)
 
 
 def simulate_encoder(scene: Scene, seed: int, duration: float, *,
@@ -185,20 +200,11 @@ def simulate_encoder(scene: Scene, seed: int, duration: float, *,
     ParameterError
         Bad scene, duration, seed or chunk duration (before any work).
     """
-    if not (math.isfinite(duration) and duration > 0):
-        raise ParameterError("duration", duration, "a simulated time > 0 s")
-    if not (math.isfinite(chunk_duration) and chunk_duration > 0):
-        raise ParameterError("chunk_duration", chunk_duration, "a simulated time > 0 s")
-    if int(seed) < 0:
-        raise ParameterError("seed", seed, "an integer >= 0")
+    _check_run(duration, seed, chunk_duration)
     validate_scene(scene)
     sim = _default_factory(scene, int(seed))
-    enc = EncoderModel(scene.encoder, int(seed))
-    n = max(1, math.ceil(duration / chunk_duration - 1e-12))
-    for k in range(1, n + 1):
-        gt = sim.run(duration if k == n else min(k * chunk_duration, duration))
-        if len(gt.t):
-            yield gt, enc.push(gt.t, gt.theta_d, gt.phi, gt.omega_d, gt.v)
+    for _, gt, enc in _run_chunks(sim, EncoderModel(scene.encoder, int(seed)), float(duration), chunk_duration):
+        yield gt, enc
 
 
 def simulate_to_bag(scene: Scene, seed: int, duration: float, out: str | Path, *,
@@ -255,18 +261,12 @@ def simulate_to_bag(scene: Scene, seed: int, duration: float, out: str | Path, *
     phi0 = phi1 = math.nan
     stuck = 0
     n_gt = 0
-    n_chunks = max(1, math.ceil(duration / chunk_duration - 1e-12))
     with BagWriter(out, storage, metadata=meta) as bag, \
             Progress(duration, "simulate", unit="s", enabled=progress) as bar:  # type: ignore[arg-type]
         for topic in TOPIC_ORDER:
             bag.add_contract_topic(topic)
         bag.write_raw(T.SCENE, 0, M.serialize(M.string_msg(text), M.STRING))
-        for k in range(1, n_chunks + 1):
-            t_end = duration if k == n_chunks else min(k * chunk_duration, duration)
-            gt = sim.run(t_end)
-            if len(gt.t) == 0:
-                continue
-            enc = encoder.push(gt.t, gt.theta_d, gt.phi, gt.omega_d, gt.v)
+        for t_end, gt, enc in _run_chunks(sim, encoder, duration, chunk_duration):
             _write_sorted(bag, *_chunk_messages(gt, enc, scene.spring.kappa, commands))
             if math.isnan(phi0):
                 phi0 = float(gt.phi[0])

@@ -41,16 +41,15 @@ from typing import Any
 import numpy as np
 
 from shear_cell.analysis.friction_fit import LikelihoodFit, fit_friction_likelihood
-from shear_cell.encoder.model import EncoderSamples
+from shear_cell.analysis.options import AnalysisOptions
 from shear_cell.errors import AnalysisError, ParameterError
 from shear_cell.estimator.resample import StreamingAngleResampler
 from shear_cell.offline import simulate_encoder
-from shear_cell.plate.simulator import GroundTruth
 from shear_cell.scenes import validate_scene
 from shear_cell.scenes.spec import Scene
 
 __all__ = ["CORRECTED", "MAX_BIAS_FACTOR", "MAX_TAU0_BIAS", "BiasCorrection", "BootstrapCorrector",
-           "bootstrap_seed", "correct", "fitted_scene"]
+           "bootstrap_seed", "correct", "corrector_for", "fitted_scene"]
 
 #: Parameters corrected, and whether each is corrected in log (positive parameters) or linearly.
 CORRECTED: dict[str, bool] = {"tau0": False, "gamma": True, "omega0": True, "D": True, "a": True}
@@ -59,8 +58,6 @@ CORRECTED: dict[str, bool] = {"tau0": False, "gamma": True, "omega0": True, "D":
 #: estimator's real biases are ~10 %; a on a short record scatters by tens of %).
 MAX_BIAS_FACTOR = 3.0
 MAX_TAU0_BIAS = 0.5
-#: Simulated seconds per chunk of the bootstrap run (memory bound only).
-_CHUNK = 50.0
 
 
 @dataclass(frozen=True)
@@ -120,6 +117,18 @@ def bootstrap_seed(data_seed: int | None, requested: int | None = None) -> int:
     base = 0 if data_seed is None else int(data_seed)
     seed = int(np.random.SeedSequence([base, 0xB0075]).generate_state(1, dtype=np.uint32)[0])
     return seed + 1 if seed == base else seed
+
+
+def corrector_for(scene: Scene | None, data_seed: int | None,
+                  options: AnalysisOptions) -> BootstrapCorrector | None:
+    """The corrector that ``options`` ask for on a record of ``scene`` made with ``data_seed``.
+
+    None when ``options.friction_bias_correction`` is ``none`` or there is no scene to simulate.
+    """
+    if options.friction_bias_correction != "bootstrap" or scene is None:
+        return None
+    return BootstrapCorrector(scene, bootstrap_seed(data_seed, options.bootstrap_seed), options.bootstrap_factor,
+                              options.bootstrap_iterations)
 
 
 def fitted_scene(scene: Scene, values: dict[str, float]) -> Scene:
@@ -202,10 +211,6 @@ class BootstrapCorrector:
         self.factor = float(factor)
         self.iterations = iterations
 
-    def simulate(self, scene: Scene, duration: float) -> Iterator[tuple[GroundTruth, EncoderSamples]]:
-        """``(ground truth, encoder samples)`` of ``scene`` simulated for ``duration`` s, in chunks."""
-        return simulate_encoder(scene, self.seed, duration, chunk_duration=_CHUNK)
-
     def paired_fits(self, values: dict[str, float], fit: LikelihoodFit, duration: float,
                     analyse: Any) -> tuple[dict[str, float], dict[str, float]]:
         """Simulate the scene at ``values`` for ``duration`` s; return (encoder fit, ground-truth fit) values."""
@@ -215,7 +220,7 @@ class BootstrapCorrector:
         true_v: list[np.ndarray] = []
 
         def chunks() -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-            for gt, s in self.simulate(scene, duration):
+            for gt, s in simulate_encoder(scene, self.seed, duration):
                 g = grid.push(gt.phi, gt.t, gt.tau, gt.v)
                 true_tau.append(g.values[0])
                 true_v.append(g.values[1])

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from shear_cell.analysis.bootstrap import CORRECTED, BiasCorrection, BootstrapCorrector, bootstrap_seed
+from shear_cell.analysis.bootstrap import CORRECTED, BiasCorrection, BootstrapCorrector, corrector_for
 from shear_cell.analysis.autocorrelation import AutocorrelationFit, autocorrelation, fit_exponential_decay
 from shear_cell.analysis.friction_fit import (BinnedMeans, FrictionFit, LikelihoodFit, fit_friction,
                                              fit_friction_likelihood)
@@ -575,7 +575,7 @@ def _finalize(acc: _Accumulator, kappa: float, inertia: float, rate: float, thr:
                     lik = replace(lik, errors={**lik.errors, **bc.errors}, **bc.corrected)
                 except AnalysisError as err:
                     notes.append(f"friction likelihood: no bias correction ({err})")
-            vmax = float(np.max(np.concatenate(acc.f_v))) if acc.f_v else 0.0
+            vmax = max((float(x.max()) for x in acc.f_v if x.size), default=0.0)
             fr = lik.friction(fb.bins if fb is not None else acc.fric.result(1), bool(lik.omega0 < vmax))
             if not fr.omega0_resolved:
                 notes.append(f"friction: omega0 not resolved (likelihood fit {lik.omega0:.3g} rad/s above the "
@@ -718,10 +718,7 @@ def analyze_bag(path: str | Path, *, options: AnalysisOptions | None = None, enc
                 yield ch["t"], ch["position"][:, i_m], ch["position"][:, i_p]
 
         cb = (lambda n: progress(n, total)) if progress is not None else None
-        corrector = None
-        if opts.friction_bias_correction == "bootstrap" and scene is not None:
-            corrector = BootstrapCorrector(scene, bootstrap_seed(bag.seed, opts.bootstrap_seed), opts.bootstrap_factor,
-                                           opts.bootstrap_iterations)
+        corrector = corrector_for(scene, bag.seed, opts)
         res = analyze_chunks(gen(), kappa=float(kappa), inertia=float(inertia), rate=float(rate), options=opts,
                              resolution=resolution, scene=_flatten_scene(scene, bag.seed), progress=cb,
                              bias_corrector=corrector)
