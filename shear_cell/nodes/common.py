@@ -267,6 +267,24 @@ class ShearCellNode(_rclpy_node_base()):  # type: ignore[misc]
         self.counters.received.setdefault(topic, 0)
         return sub
 
+    def await_scene(self, configure: Callable[[Any, int | None], None]) -> None:
+        """Subscribe to the latched ``/shear_cell/scene``; call ``configure(scene, seed)`` with the first
+        resolved scene (later copies are counted and ignored). :attr:`configured` is True once that
+        call has returned."""
+        from std_msgs.msg import String
+
+        self.configured = False
+
+        def on_scene(msg: Any) -> None:
+            from shear_cell.scenes import scene_from_yaml
+            self.counters.received["/shear_cell/scene"] += 1
+            if self.configured:
+                return
+            configure(*scene_from_yaml(msg.data))
+            self.configured = True
+
+        self.subscription("/shear_cell/scene", on_scene, msg_type=String)
+
     def polled_subscription(self, topic: str, *, qos: str | None = None) -> PolledSubscription:
         """:class:`PolledSubscription` of a contract topic (type and QoS from topics.yaml);
         falls back to nothing: callers use :meth:`subscription` if this raises."""

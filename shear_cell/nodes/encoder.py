@@ -117,21 +117,15 @@ class Encoder(ShearCellNode):
 
     def __init__(self) -> None:
         super().__init__()
-        from std_msgs.msg import String
         self.scene: Any = None
         self.spec: Any = None
         self.encoder_seed = 0
         self.backend: Any = None
         self.pub = self.publisher("/encoder/joint_states")
-        self.subscription("/shear_cell/scene", self._on_scene, msg_type=String)
+        self.await_scene(self._configure)
         self._timer = self.create_timer(self.p["process_period"], self._flush, clock=self._wall)
 
-    def _on_scene(self, msg: Any) -> None:
-        from shear_cell.scenes import scene_from_yaml
-        self.counters.received["/shear_cell/scene"] += 1
-        if self.backend is not None:
-            return
-        scene, seed = scene_from_yaml(msg.data)
+    def _configure(self, scene: Any, seed: int | None) -> None:
         spec = scene.encoder
         if self.p["rate"] > 0:
             spec = dataclasses.replace(spec, rate=float(self.p["rate"]))

@@ -58,8 +58,6 @@ class TorqueEstimator(ShearCellNode):
 
     def __init__(self) -> None:
         super().__init__()
-        from std_msgs.msg import String
-
         from shear_cell.recording.messages import joint_state_layout
         self.estimator: Any = None
         self.resampler: Any = None
@@ -69,16 +67,11 @@ class TorqueEstimator(ShearCellNode):
         self.pub_tau = self.publisher("/torque/estimate")
         self.pub_vel = self.publisher("/torque/plate_velocity")
         self.pub_grid = self.publisher("/torque/angle_grid") if self.p["angle_grid"] else None
-        self.subscription("/shear_cell/scene", self._on_scene, msg_type=String)
+        self.await_scene(self._configure)
         self._timer = self.create_timer(self.p["process_period"], self._flush, clock=self._wall)
 
-    def _on_scene(self, msg: Any) -> None:
+    def _configure(self, scene: Any, seed: int | None) -> None:
         from shear_cell.estimator import StreamingAngleResampler, StreamingTorqueEstimator
-        from shear_cell.scenes import scene_from_yaml
-        self.counters.received["/shear_cell/scene"] += 1
-        if self.estimator is not None:
-            return
-        scene, _ = scene_from_yaml(msg.data)
         kappa = self.p["kappa"] if self.p["kappa"] >= 0 else scene.spring.kappa
         inertia = self.p["inertia"] if self.p["inertia"] >= 0 else scene.plate.inertia
         rate = self.p["rate"] if self.p["rate"] > 0 else scene.encoder.rate
