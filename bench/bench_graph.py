@@ -44,7 +44,7 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from shear_cell.recording.reader import BagReader  # noqa: E402
+from shear_cell.recording.reader import BagReader
 
 SCENE_ARGS = ["--scene", "paper", "--set", "drive.omega=0.05", "--set", "friction.tau0=0.02",
               "--set", "friction.gamma=0.05", "--set", "landscape.D=1e-4"]
@@ -95,7 +95,7 @@ def cpu_seconds(logs: Path) -> dict[str, float]:
     for name in NODES:
         log = logs / f"{name}.log"
         if log.is_file():
-            m = re.search(rf"^{name}: ([0-9.]+) s of CPU time", log.read_text(errors="replace"), re.M)
+            m = re.search(rf"^{name}: ([0-9.]+) s of CPU time", log.read_text(errors="replace"), re.MULTILINE)
             if m:
                 out[name] = float(m.group(1))
     return out

@@ -23,9 +23,17 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from shear_cell.plate import Simulator  # noqa: E402
-from shear_cell.scenes.spec import (DriveSpec, FrictionSpec, IntegratorSpec,  # noqa: E402
-                                    LandscapeSpec, OutputSpec, PlateSpec, Scene, SpringSpec)
+from shear_cell.plate import Simulator
+from shear_cell.scenes.spec import (
+    DriveSpec,
+    FrictionSpec,
+    IntegratorSpec,
+    LandscapeSpec,
+    OutputSpec,
+    PlateSpec,
+    Scene,
+    SpringSpec,
+)
 
 DT = 1e-4
 SCENE = Scene(drive=DriveSpec(omega=1.0), spring=SpringSpec(kappa=0.36), plate=PlateSpec(inertia=0.01),

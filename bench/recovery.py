@@ -40,9 +40,9 @@ from pathlib import Path
 
 import numpy as np
 
+from shear_cell.analysis.bootstrap import corrector_for
 from shear_cell.analysis.friction_fit import fit_friction_likelihood
 from shear_cell.analysis.options import AnalysisOptions, options_from_mapping, parse_option_items
-from shear_cell.analysis.bootstrap import corrector_for
 from shear_cell.analysis.pipeline import analyze_bag, analyze_chunks
 from shear_cell.estimator.resample import resample_on_angle
 from shear_cell.offline import simulate_encoder, simulate_to_bag

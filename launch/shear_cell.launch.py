@@ -16,13 +16,14 @@ from __future__ import annotations
 import os
 
 from ament_index_python.packages import get_package_share_directory
-from launch import LaunchDescription
 from launch.actions import DeclareLaunchArgument, EmitEvent, RegisterEventHandler
 from launch.event_handlers import OnProcessExit
 from launch.events import Shutdown
 from launch.substitutions import LaunchConfiguration
 from launch_ros.actions import Node
 from launch_ros.parameter_descriptions import ParameterValue
+
+from launch import LaunchDescription
 
 # Same table as shear_cell.nodes.graph.GRAPH (launch files do not import the package).
 NODES = ("recorder", "statistics", "torque_estimator", "encoder", "motor", "plate_sim")

@@ -35,7 +35,7 @@ def test_correction_removes_the_paired_bias() -> None:
     noise = {"tau0": 0.003, "gamma": 0.97, "omega0": 1.02, "D": 1.1, "a": 0.8}    # the bootstrap record's luck
     truth = {k: (hat[k] + noise[k]) if k == "tau0" else hat[k] * noise[k] for k in CORRECTED}
     boot = {k: (truth[k] + 0.004) if k == "tau0" else truth[k] * (1 + b[k]) for k in CORRECTED}
-    corr, err = correct(hat, boot, truth, {k: 1.0 for k in CORRECTED})
+    corr, err = correct(hat, boot, truth, dict.fromkeys(CORRECTED, 1.0))
     for k in CORRECTED:
         assert corr[k] == pytest.approx(TRUE[k], rel=1e-12), k
     assert err["tau0"] == 1.0 and err["gamma"] == pytest.approx(1 / 1.05)

@@ -37,7 +37,7 @@ def test_D_and_a_from_spectrum(ou: np.ndarray) -> None:
     low = spec.S[0] * spec.k[0]          # the band 0 <= k < k[0] (k = 0 is not returned)
     assert (np.trapezoid(spec.S, spec.k) + low) / np.pi == pytest.approx(np.var(ou), rel=0.03)
     fit = fit_ou_spectrum(spec, k_max=200.0)
-    assert fit.D == pytest.approx(D, rel=0.03)
+    assert pytest.approx(D, rel=0.03) == fit.D
     assert fit.a == pytest.approx(A, rel=0.03)
     assert ou_spectrum(np.array([0.0]), fit.D, fit.a)[0] == pytest.approx(2 * fit.D / fit.a**2)
 
@@ -61,4 +61,4 @@ def test_unresolved_corner_is_reported_not_guessed() -> None:
     x = lfilter([1.0], [1.0, -rho], e)
     fit = fit_ou_spectrum(angle_spectrum(x, step=h, nperseg=1 << 12), k_max=300.0)
     assert not fit.resolved and np.isnan(fit.a)
-    assert fit.D == pytest.approx(D, rel=0.15)
+    assert pytest.approx(D, rel=0.15) == fit.D

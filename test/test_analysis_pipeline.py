@@ -9,7 +9,8 @@ from scipy.signal import lfilter
 
 from shear_cell.analysis.friction_fit import log_friction
 from shear_cell.analysis.options import AnalysisOptions, options_from_mapping
-from shear_cell.analysis.pipeline import analyze_arrays, auto_velocity_threshold, write_results_json
+from shear_cell.analysis.pipeline import analyze_arrays, write_results_json
+from shear_cell.statistics.threshold import velocity_noise_floor
 from shear_cell.errors import ParameterError
 from shear_cell.statistics import detect_slip_events
 
@@ -68,7 +69,7 @@ def run():
 def test_events_match_the_true_velocity(run) -> None:
     t, _, phi, v, tau, res = run
     thr = res.velocity_threshold
-    assert thr == pytest.approx(auto_velocity_threshold(Q, RATE, 51, 3))
+    assert thr == pytest.approx(velocity_noise_floor(Q, RATE, 51, 3))
     truth = detect_slip_events(t, phi, v, tau, velocity_threshold=thr, release_threshold=thr / 2)
     assert len(res.events) == len(truth) == 120
     # start/end are threshold crossings of a smoothed velocity: within a few ms of the truth

@@ -101,7 +101,7 @@ def test_likelihood_is_consistent_on_the_ground_truth() -> None:
     assert fit.tau0 == pytest.approx(TAU0, rel=0.03)
     assert fit.gamma == pytest.approx(GAMMA, rel=0.06)
     assert fit.omega0 == pytest.approx(OMEGA0, rel=0.06)
-    assert fit.D == pytest.approx(D, rel=0.06)
+    assert pytest.approx(D, rel=0.06) == fit.D
     assert fit.a == pytest.approx(A, rel=3 * np.sqrt(2 / (A * L)))     # record-length limited
     biased = fit_friction_likelihood(g.values[0], g.values[1], jacobian=False, errors=False, **kw)
     assert biased.omega0 > 1.15 * OMEGA0
@@ -165,7 +165,7 @@ def test_all_five_parameters_on_a_record_of_many_correlation_angles(bags) -> Non
 def test_landscape_D_and_a_from_spectrum(bags) -> None:
     res = analyze_bag(bags["sliding"], options=AnalysisOptions(window=21))
     assert res.grid_phi[-1] - res.grid_phi[0] > 700
-    assert res.spectrum.D == pytest.approx(1e-3, rel=0.15)       # sliding scene: D 1e-3, a 1
+    assert pytest.approx(1e-3, rel=0.15) == res.spectrum.D       # sliding scene: D 1e-3, a 1
     assert res.spectrum.a == pytest.approx(1.0, rel=0.15)
     assert res.to_flat()["friction.method"] == "binned"        # steady sliding: no slip events
 

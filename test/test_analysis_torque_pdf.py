@@ -5,8 +5,12 @@ import numpy as np
 import pytest
 from scipy import integrate, stats
 
-from shear_cell.analysis.torque_pdf import (gamma_mle, standardized_gamma_density, torque_pdf,
-                                            values_at_stationary_velocity)
+from shear_cell.analysis.torque_pdf import (
+    gamma_mle,
+    standardized_gamma_density,
+    torque_pdf,
+    values_at_stationary_velocity,
+)
 from shear_cell.errors import AnalysisError
 
 

@@ -291,8 +291,9 @@ def test_statistics_pdfs_integrate_to_one_and_events_equal_offline(live_run):
 
 
 def test_every_node_reported_diagnostics_without_drops(live_run):
-    from shear_cell.recording.messages import deserialize
     from rosbags.rosbag2 import Reader
+
+    from shear_cell.recording.messages import deserialize
     seen = {}
     with Reader(live_run["bag"]) as raw:
         for conn, _, data in raw.messages():

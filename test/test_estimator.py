@@ -5,9 +5,14 @@ import numpy as np
 import pytest
 
 from shear_cell.errors import ParameterError
-from shear_cell.estimator import (StreamingAngleResampler, StreamingTorqueEstimator, TorqueEstimate,
-                                  estimate_torque, resample_on_angle)
-from shear_cell.estimator.savgol import _coeffs
+from shear_cell.estimator import (
+    StreamingAngleResampler,
+    StreamingTorqueEstimator,
+    TorqueEstimate,
+    estimate_torque,
+    resample_on_angle,
+)
+from shear_cell.estimator.savgol import sg_coefficients
 
 KAPPA, INERTIA, RATE, Q = 0.36, 0.01, 1000.0, 3e-5
 
@@ -32,7 +37,7 @@ def test_error_bound_on_quantized_sinusoid(window: int) -> None:
     est = estimate_torque(t, _quantize(theta_d, Q), _quantize(phi, Q), kappa=KAPPA, inertia=INERTIA,
                           window=window, polyorder=3, rate=RATE)
     dt = 1 / RATE
-    c0, _, c2 = _coeffs(window, 3)
+    c0, _, c2 = sg_coefficients(window, 3)
     j = np.arange(window) - window // 2
     # Deterministic bound = smoothing bias on the sinusoid (exact frequency response
     # of the centred SG filter) + worst-case quantization error (|e| <= q/2 per angle).

@@ -9,8 +9,16 @@ from scipy.integrate import quad
 
 from shear_cell.errors import ParameterError
 from shear_cell.motor.drive import drive_from_spec, integral, reach_time
-from shear_cell.plate.friction import (COULOMB, LINEAR, LOG, dtau_d, friction_params,
-                                       friction_torque, static_threshold, tau_d)
+from shear_cell.plate.friction import (
+    COULOMB,
+    LINEAR,
+    LOG,
+    dtau_d,
+    friction_params,
+    friction_torque,
+    static_threshold,
+    tau_d,
+)
 from shear_cell.scenes.spec import DriveSpec, FrictionSpec
 
 

@@ -9,8 +9,16 @@ import pytest
 from shear_cell.errors import ParameterError
 from shear_cell.plate import GroundTruth, Simulator, max_dt
 from shear_cell.plate.convergence import observed_order, work_precision
-from shear_cell.scenes.spec import (DriveSpec, FrictionSpec, IntegratorSpec, LandscapeSpec,
-                                    OutputSpec, PlateSpec, Scene, SpringSpec)
+from shear_cell.scenes.spec import (
+    DriveSpec,
+    FrictionSpec,
+    IntegratorSpec,
+    LandscapeSpec,
+    OutputSpec,
+    PlateSpec,
+    Scene,
+    SpringSpec,
+)
 
 
 def _equal(a: GroundTruth, b: GroundTruth) -> bool:

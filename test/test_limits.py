@@ -9,8 +9,16 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from shear_cell.plate import Simulator
-from shear_cell.scenes.spec import (DriveSpec, FrictionSpec, IntegratorSpec, LandscapeSpec,
-                                    OutputSpec, PlateSpec, Scene, SpringSpec)
+from shear_cell.scenes.spec import (
+    DriveSpec,
+    FrictionSpec,
+    IntegratorSpec,
+    LandscapeSpec,
+    OutputSpec,
+    PlateSpec,
+    Scene,
+    SpringSpec,
+)
 
 NO_NOISE = LandscapeSpec(law="none", D=0.0)
 

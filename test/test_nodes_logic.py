@@ -6,8 +6,17 @@ import numpy as np
 import pytest
 
 from shear_cell.errors import ParameterError
-from shear_cell.nodes.contract import (COMMON_PARAMS, NODE_NAMES, Param, expected_peers, load_contract,
-                                       ns_to_s, raw_stamp_ns, s_to_ns, topics_of)
+from shear_cell.nodes.contract import (
+    COMMON_PARAMS,
+    NODE_NAMES,
+    Param,
+    expected_peers,
+    load_contract,
+    ns_to_s,
+    raw_stamp_ns,
+    s_to_ns,
+    topics_of,
+)
 from shear_cell.nodes.follow import CommandFollower, replay
 from shear_cell.nodes.graph import GRAPH, START_ORDER, STOP_ORDER
 from shear_cell.nodes.profile import schedule

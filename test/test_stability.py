@@ -13,8 +13,16 @@ import pytest
 
 from shear_cell.errors import ParameterError
 from shear_cell.plate import Simulator, max_dt
-from shear_cell.scenes.spec import (DriveSpec, FrictionSpec, IntegratorSpec, LandscapeSpec,
-                                    OutputSpec, PlateSpec, Scene, SpringSpec)
+from shear_cell.scenes.spec import (
+    DriveSpec,
+    FrictionSpec,
+    IntegratorSpec,
+    LandscapeSpec,
+    OutputSpec,
+    PlateSpec,
+    Scene,
+    SpringSpec,
+)
 
 pytestmark = pytest.mark.filterwarnings("error")
 

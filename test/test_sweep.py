@@ -8,8 +8,15 @@ import numpy as np
 import pytest
 
 from shear_cell.errors import ParameterError
-from shear_cell.sweep import (SWEEP_KEYS, build_points, fit_power_law, open_executor, parse_vary, run_sweep,
-                              summarize, write_sweep)
+from shear_cell.sweep import (
+    SWEEP_KEYS,
+    build_points,
+    fit_power_law,
+    open_executor,
+    parse_vary,
+    run_sweep,
+    write_sweep,
+)
 
 # Short runs at a reduced sample rate keep the sweep tests to tens of seconds.
 FAST = ("output.rate=200", "encoder.rate=200")
@@ -24,9 +31,8 @@ def test_parse_vary_and_errors() -> None:
         build_points("paper", "plate.inertia", [0.01, -1.0], [1], 10.0)
     with pytest.raises(ParameterError, match="--duration"):
         build_points("paper", "plate.inertia", [0.01], [1], 0.0)
-    with pytest.raises(ParameterError, match="--executor"):
-        with open_executor("mpi://x"):
-            pass
+    with pytest.raises(ParameterError, match="--executor"), open_executor("mpi://x"):
+        pass
 
 
 def test_fit_power_law_recovers_exponent() -> None:
@@ -39,7 +45,7 @@ def test_fit_power_law_recovers_exponent() -> None:
 
 def _synthetic_row(point) -> dict:
     # A runner with a known answer: mode = 3 sqrt(I), exponent 1.7 (pickled to workers).
-    row = {"key": point.key, "value": point.value, "seed": point.seed, **{k: math.nan for k in SWEEP_KEYS}}
+    row = {"key": point.key, "value": point.value, "seed": point.seed, **dict.fromkeys(SWEEP_KEYS, math.nan)}
     row["events.duration.peak_mode"] = 3.0 * math.sqrt(point.value) * (1 + 0.01 * point.seed)
     row["events.duration.exponent"] = 1.7
     return row

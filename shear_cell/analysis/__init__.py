@@ -22,8 +22,13 @@ from __future__ import annotations
 
 from shear_cell.analysis.bootstrap import BiasCorrection, BootstrapCorrector
 from shear_cell.analysis.options import AnalysisOptions, options_from_mapping
-from shear_cell.analysis.pipeline import (AnalysisResults, analyze_arrays, analyze_bag, analyze_chunks,
-                                          write_results_json)
+from shear_cell.analysis.pipeline import (
+                                          AnalysisResults,
+                                          analyze_arrays,
+                                          analyze_bag,
+                                          analyze_chunks,
+                                          write_results_json,
+)
 
 __all__ = ["AnalysisOptions", "AnalysisResults", "BiasCorrection", "BootstrapCorrector", "analyze_arrays",
            "analyze_bag", "analyze_chunks", "options_from_mapping", "write_results_json"]

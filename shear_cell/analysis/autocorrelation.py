@@ -8,7 +8,7 @@ from scipy.optimize import curve_fit
 
 from shear_cell.errors import AnalysisError, ParameterError
 
-__all__ = ["AutocorrelationFit", "autocorrelation", "fit_exponential_decay", "StreamingAutocovariance"]
+__all__ = ["AutocorrelationFit", "StreamingAutocovariance", "autocorrelation", "fit_exponential_decay"]
 
 
 def autocorrelation(x: np.ndarray, *, max_lag: int) -> np.ndarray:

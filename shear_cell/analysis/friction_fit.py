@@ -61,8 +61,17 @@ from scipy.optimize import curve_fit, minimize
 
 from shear_cell.errors import AnalysisError, ParameterError
 
-__all__ = ["FrictionFit", "VelocityBins", "log_friction", "velocity_bins", "fit_friction", "BinnedMeans",
-           "LikelihoodFit", "fit_friction_likelihood", "likelihood_nll"]
+__all__ = [
+    "BinnedMeans",
+    "FrictionFit",
+    "LikelihoodFit",
+    "VelocityBins",
+    "fit_friction",
+    "fit_friction_likelihood",
+    "likelihood_nll",
+    "log_friction",
+    "velocity_bins",
+]
 
 
 def log_friction(v: np.ndarray, tau0: float, gamma: float, omega0: float) -> np.ndarray:

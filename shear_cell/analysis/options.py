@@ -24,7 +24,7 @@ class AnalysisOptions:
     velocity_threshold : float or None
         A slip starts when v > threshold (rad/s). None: a level encoder
         quantization cannot reach (twice the velocity response to a single
-        quantum step; see ``pipeline.auto_velocity_threshold``).
+        quantum step; see ``shear_cell.statistics.threshold.velocity_noise_floor``).
     release_fraction : float
         A slip event ends when v drops to ``release_fraction * velocity_threshold``
         (hysteresis against a noisy estimated velocity), in [0, 1].

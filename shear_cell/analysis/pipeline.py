@@ -22,10 +22,15 @@ from typing import Any
 
 import numpy as np
 
-from shear_cell.analysis.bootstrap import CORRECTED, BiasCorrection, BootstrapCorrector, corrector_for
 from shear_cell.analysis.autocorrelation import AutocorrelationFit, autocorrelation, fit_exponential_decay
-from shear_cell.analysis.friction_fit import (BinnedMeans, FrictionFit, LikelihoodFit, fit_friction,
-                                             fit_friction_likelihood)
+from shear_cell.analysis.bootstrap import CORRECTED, BiasCorrection, BootstrapCorrector, corrector_for
+from shear_cell.analysis.friction_fit import (
+    BinnedMeans,
+    FrictionFit,
+    LikelihoodFit,
+    fit_friction,
+    fit_friction_likelihood,
+)
 from shear_cell.analysis.options import AnalysisOptions
 from shear_cell.analysis.peak import log_mode
 from shear_cell.analysis.powerlaw import PowerLawFit, fit_power_law
@@ -36,35 +41,23 @@ from shear_cell.analysis.velocity import StreamingVelocityHistogram, VelocityPDF
 from shear_cell.analysis.weibull import WeibullFit, fit_weibull
 from shear_cell.errors import AnalysisError, ParameterError
 from shear_cell.estimator import StreamingAngleResampler, StreamingTorqueEstimator, TorqueEstimate
-from shear_cell.estimator.savgol import savgol_noise_gain
 from shear_cell.statistics import SlipEvents, StreamingSlipDetector
+from shear_cell.statistics.threshold import velocity_noise_floor
 
-__all__ = ["AnalysisResults", "EventStatistics", "analyze_arrays", "analyze_bag", "analyze_chunks",
-           "write_results_json", "auto_velocity_threshold"]
+__all__ = [
+    "AnalysisResults",
+    "EventStatistics",
+    "analyze_arrays",
+    "analyze_bag",
+    "analyze_chunks",
+    "write_results_json",
+]
 
 ENCODER_TOPIC = "/encoder/joint_states"
 #: the likelihood grid step is at least (estimator smoothing length in angle) / this
 FRICTION_SMOOTHING_STEPS = 8
 #: the likelihood is used for stick-slip records with at least this many slip events
 MIN_EVENTS_LIKELIHOOD = 10
-
-
-def auto_velocity_threshold(resolution: float, rate: float, window: int, polyorder: int) -> float:
-    """Slip threshold that encoder quantization alone cannot cross (rad/s), at least 1e-9.
-
-    The larger of (a) 6 standard deviations of white quantization noise
-    through the SG first-derivative filter, ``6 q/sqrt(12) gain rate``, and
-    (b) twice the peak response of the velocity estimate to a single
-    quantum step of the plate angle, ``2 q max_k |sum_{j<=k} c1_j| rate``:
-    a slowly creeping plate moves one quantum at a time, and each step
-    alone must not start an event. (b) dominates for the usual windows.
-    """
-    from shear_cell.estimator.savgol import _coeffs
-
-    c1 = _coeffs(window, polyorder)[1]
-    white = 6.0 * resolution / math.sqrt(12) * savgol_noise_gain(window, polyorder, 1) * rate
-    step = 2.0 * resolution * float(np.max(np.abs(np.cumsum(c1)))) * rate
-    return max(white, step, 1e-9)
 
 
 def estimator_wavenumber_limit(rate: float, window: int, polyorder: int, v: np.ndarray) -> float:
@@ -446,7 +439,7 @@ def analyze_chunks(chunks: Iterable[tuple[np.ndarray, np.ndarray, np.ndarray]], 
             raise ParameterError("analysis.velocity_threshold", None,
                                  "a threshold (rad/s), or an encoder resolution to derive it from "
                                  "(options.resolution or the bag's scene)")
-        thr = auto_velocity_threshold(res, rate, opts.window, opts.polyorder)
+        thr = velocity_noise_floor(res, rate, opts.window, opts.polyorder)
     acc = _Accumulator(kappa, inertia, rate, thr, opts)
     for t, theta_d, phi in chunks:
         acc.push(np.asarray(t, dtype=float), np.asarray(theta_d, dtype=float), np.asarray(phi, dtype=float))

@@ -16,7 +16,7 @@ from scipy import optimize, special
 
 from shear_cell.errors import AnalysisError, ParameterError
 
-__all__ = ["PowerLawFit", "LikelihoodRatio", "fit_power_law", "compare_power_law"]
+__all__ = ["LikelihoodRatio", "PowerLawFit", "compare_power_law", "fit_power_law"]
 
 
 @dataclass(frozen=True)

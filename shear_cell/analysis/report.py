@@ -17,13 +17,13 @@ from typing import Any
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
-from shear_cell.analysis.pipeline import AnalysisResults  # noqa: E402
-from shear_cell.analysis.spectrum import ou_spectrum  # noqa: E402
-from shear_cell.analysis.torque_pdf import histogram_density, standardized_gamma_density  # noqa: E402
-from shear_cell.analysis.weibull import weibull_density  # noqa: E402
+from shear_cell.analysis.pipeline import AnalysisResults
+from shear_cell.analysis.spectrum import ou_spectrum
+from shear_cell.analysis.torque_pdf import histogram_density, standardized_gamma_density
+from shear_cell.analysis.weibull import weibull_density
 
 __all__ = ["write_figures", "write_report"]
 

@@ -19,7 +19,7 @@ from scipy import stats
 
 from shear_cell.errors import AnalysisError, ParameterError
 
-__all__ = ["SumVariable", "kotz_shape", "sum_variable", "block_means"]
+__all__ = ["SumVariable", "block_means", "kotz_shape", "sum_variable"]
 
 
 def kotz_shape(r1: float, rho: float, M: int | np.ndarray) -> np.ndarray | float:
@@ -55,7 +55,7 @@ def kotz_shape(r1: float, rho: float, M: int | np.ndarray) -> np.ndarray | float
 def block_means(x: np.ndarray, M: int, *, overlapping: bool = True) -> np.ndarray:
     """Means of M consecutive values: sliding (overlapping) or non-overlapping blocks."""
     x = np.asarray(x, dtype=float)
-    if M < 1 or M > x.size:
+    if M < 1 or x.size < M:
         raise ParameterError("sum_variable.M", M, f"an integer in [1, {x.size}] (series length)")
     if overlapping:
         c = np.concatenate([[0.0], np.cumsum(x - x.mean())])

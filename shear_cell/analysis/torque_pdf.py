@@ -18,8 +18,15 @@ from scipy.special import gammaln, polygamma
 from shear_cell.errors import AnalysisError, ParameterError
 from shear_cell.statistics.rolling import gamma_shape_from_log_ratio
 
-__all__ = ["GammaFit", "TorquePDF", "gamma_mle", "torque_pdf", "standardized_gamma_density",
-           "values_at_stationary_velocity", "histogram_density"]
+__all__ = [
+    "GammaFit",
+    "TorquePDF",
+    "gamma_mle",
+    "histogram_density",
+    "standardized_gamma_density",
+    "torque_pdf",
+    "values_at_stationary_velocity",
+]
 
 
 @dataclass(frozen=True)

@@ -7,7 +7,7 @@ import numpy as np
 
 from shear_cell.errors import AnalysisError, ParameterError
 
-__all__ = ["VelocityPDF", "StreamingVelocityHistogram", "velocity_pdf"]
+__all__ = ["StreamingVelocityHistogram", "VelocityPDF", "velocity_pdf"]
 
 
 @dataclass(frozen=True)

@@ -240,6 +240,6 @@ def run(args: argparse.Namespace) -> int:
             with BagReader(bag) as reader:
                 for topic in reader.topics:
                     print(f"  {topic}: {reader.message_count(topic)} messages")
-        except Exception as err:  # noqa: BLE001 - the summary must not hide the result
+        except Exception as err:
             print(f"bringup: cannot read the bag summary: {err}", file=sys.stderr)
     return 0 if ok else 1

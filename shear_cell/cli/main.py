@@ -24,24 +24,25 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub = parser.add_subparsers(dest="verb", metavar="VERB", required=True)
     for verb in VERBS:
-        try:
-            module = importlib.import_module(f"shear_cell.cli.{verb}")
-        except ModuleNotFoundError as err:
-            if err.name == f"shear_cell.cli.{verb}":
-                continue  # verb not built yet
-            raise
-        module.register(sub)
+        importlib.import_module(f"shear_cell.cli.{verb}").register(sub)
     return parser
 
 
+#: exit code of a run stopped by Ctrl-C (128 + SIGINT), as a shell reports it
+EXIT_INTERRUPTED = 130
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    """Entry point; returns the process exit code (2 on bad input)."""
+    """Entry point; returns the process exit code (2 on bad input, 130 on Ctrl-C)."""
     args = build_parser().parse_args(argv)
     try:
         return int(args.func(args) or 0)
     except ShearCellError as err:
         print(f"shear-cell {args.verb}: error: {err}", file=sys.stderr)
         return 2
+    except KeyboardInterrupt:
+        print(f"shear-cell {args.verb}: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
 
 
 if __name__ == "__main__":

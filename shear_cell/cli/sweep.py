@@ -6,7 +6,7 @@ import argparse
 from shear_cell.sweep import build_points, open_executor, parse_vary, run_sweep, write_sweep
 
 
-def register(sub: argparse._SubParsersAction) -> None:  # noqa: SLF001 - argparse API
+def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("sweep", help="run a scene for several values of one parameter and fit trends",
                        description="Simulate SCENE for each value of --vary (and each seed) in parallel, "
                                    "analyse each bag, and write sweep.csv, sweep.json and sweep.png. "

@@ -7,8 +7,7 @@ implementation): :func:`estimate_torque`, :class:`StreamingTorqueEstimator`,
 from __future__ import annotations
 
 from shear_cell.estimator.resample import AngleGrid, StreamingAngleResampler, resample_on_angle
-from shear_cell.estimator.savgol import (StreamingTorqueEstimator, TorqueEstimate, estimate_torque,
-                                         savgol_noise_gain)
+from shear_cell.estimator.savgol import StreamingTorqueEstimator, TorqueEstimate, estimate_torque, savgol_noise_gain
 
 __all__ = ["AngleGrid", "StreamingAngleResampler", "StreamingTorqueEstimator", "TorqueEstimate",
            "estimate_torque", "resample_on_angle", "savgol_noise_gain"]

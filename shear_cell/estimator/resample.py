@@ -15,7 +15,7 @@ import numpy as np
 
 from shear_cell.errors import ParameterError
 
-__all__ = ["AngleGrid", "resample_on_angle", "StreamingAngleResampler"]
+__all__ = ["AngleGrid", "StreamingAngleResampler", "resample_on_angle"]
 
 
 @dataclass(frozen=True)

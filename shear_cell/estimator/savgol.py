@@ -26,7 +26,7 @@ from scipy.signal import savgol_coeffs
 
 from shear_cell.errors import ParameterError
 
-__all__ = ["TorqueEstimate", "estimate_torque", "StreamingTorqueEstimator", "savgol_noise_gain"]
+__all__ = ["StreamingTorqueEstimator", "TorqueEstimate", "estimate_torque", "savgol_noise_gain"]
 
 
 @dataclass(frozen=True)
@@ -86,8 +86,11 @@ def _validate_options(kappa: float, inertia: float, window: int, polyorder: int)
 
 
 @lru_cache(maxsize=32)
-def _coeffs(window: int, polyorder: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """Dot-product SG coefficients for deriv 0, 1, 2 at unit sample spacing."""
+def sg_coefficients(window: int, polyorder: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Dot-product Savitzky-Golay coefficients for derivatives 0, 1, 2 at unit sample spacing.
+
+    Divide derivative ``d`` by ``dt**d`` (s) for a sample period ``dt``.
+    """
     return tuple(savgol_coeffs(window, polyorder, deriv=d, delta=1.0, use="dot") for d in (0, 1, 2))  # type: ignore[return-value]
 
 
@@ -98,13 +101,13 @@ def savgol_noise_gain(window: int, polyorder: int, deriv: int) -> float:
     standard deviation ``s * gain / dt**deriv`` on the output.
     """
     _validate_options(1.0, 0.0, window, polyorder)
-    return float(np.sqrt(np.sum(_coeffs(window, polyorder)[deriv] ** 2)))
+    return float(np.sqrt(np.sum(sg_coefficients(window, polyorder)[deriv] ** 2)))
 
 
 def _interior(stretch: np.ndarray, phi: np.ndarray, window: int, polyorder: int,
               dt: float, kappa: float, inertia: float) -> tuple[np.ndarray, ...]:
     """Centre-point SG values for every full window of the block (len - window + 1)."""
-    c0, c1, c2 = _coeffs(window, polyorder)
+    c0, c1, c2 = sg_coefficients(window, polyorder)
     ref = phi[window // 2: phi.size - window // 2] if phi.size >= window else phi[:0]
     # Subtract the window's central sample (derivative coefficients sum to 0,
     # deriv-0 coefficients to 1) to keep precision on large angles.

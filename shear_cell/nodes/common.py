@@ -44,15 +44,48 @@ from dataclasses import dataclass, field
 from typing import Any
 
 from shear_cell.errors import ShearCellError
-from shear_cell.nodes.contract import (COMMON_PARAMS, NODE_NAMES, PROGRESS_TOPIC, READY_NS, Param,
-                                       config_dir, contract_path, expected_peers, help_text,
-                                       load_contract, ns_to_s, raw_stamp_ns, s_to_ns, stamp_to_ns,
-                                       topics_of)
+from shear_cell.nodes.contract import (
+    COMMON_PARAMS,
+    NODE_NAMES,
+    PROGRESS_TOPIC,
+    READY_NS,
+    Param,
+    config_dir,
+    contract_path,
+    expected_peers,
+    help_text,
+    load_contract,
+    ns_to_s,
+    raw_stamp_ns,
+    s_to_ns,
+    stamp_to_ns,
+    topics_of,
+)
 
-__all__ = ["COMMON_PARAMS", "NODE_NAMES", "PROGRESS_TOPIC", "READY_NS", "Param", "ShearCellNode",
-           "config_dir", "contract_path", "expected_peers", "help_text", "load_contract",
-           "PolledSubscription", "make_executor", "msg_class", "ns_to_s", "publish_raw", "qos_profile", "raw_stamp_ns", "run",
-           "s_to_ns", "stamp_to_ns", "topics_of"]
+__all__ = [
+    "COMMON_PARAMS",
+    "NODE_NAMES",
+    "PROGRESS_TOPIC",
+    "READY_NS",
+    "Param",
+    "PolledSubscription",
+    "ShearCellNode",
+    "config_dir",
+    "contract_path",
+    "expected_peers",
+    "help_text",
+    "load_contract",
+    "make_executor",
+    "msg_class",
+    "ns_to_s",
+    "publish_raw",
+    "qos_profile",
+    "raw_stamp_ns",
+    "run",
+    "s_to_ns",
+    "stamp_to_ns",
+    "topics_of",
+]
 
 
 # --------------------------------------------------------------------------- QoS
@@ -232,7 +265,7 @@ class ShearCellNode(_rclpy_node_base()):  # type: ignore[misc]
         self.p.update(changed)
         try:
             self.apply(changed)
-        except Exception as err:  # noqa: BLE001 - reported on /diagnostics, node keeps running
+        except Exception as err:
             self.error(f"applying {changed}: {err}")
 
     # -- endpoints -----------------------------------------------------------------------
@@ -306,7 +339,7 @@ class ShearCellNode(_rclpy_node_base()):  # type: ignore[misc]
         if self.p.get("poll", False):
             try:
                 return self.polled_subscription(topic).take
-            except Exception as err:  # noqa: BLE001 - rclpy internals changed: use callbacks
+            except Exception as err:
                 self.get_logger().warning(f"{topic}: polled subscription failed ({err}); "
                                           "using a callback")
         self.subscription(topic, callback, raw=True)
@@ -459,7 +492,7 @@ def make_executor() -> Any:
     try:
         from rclpy.experimental import EventsExecutor
         return EventsExecutor()
-    except Exception:  # noqa: BLE001 - experimental API missing or failing: use the default
+    except Exception:
         from rclpy.executors import SingleThreadedExecutor
         return SingleThreadedExecutor()
 

@@ -35,7 +35,7 @@ def contract_path() -> Path:
     try:
         from ament_index_python.packages import get_package_share_directory
         return Path(get_package_share_directory("shear_cell")) / "msg_docs" / "topics.yaml"
-    except Exception:  # noqa: BLE001 - ament index absent or package not installed
+    except Exception:
         return here
 
 
@@ -58,7 +58,7 @@ def config_dir() -> Path:
     try:
         from ament_index_python.packages import get_package_share_directory
         return Path(get_package_share_directory("shear_cell")) / "config"
-    except Exception:  # noqa: BLE001
+    except Exception:
         return here
 
 
@@ -142,8 +142,7 @@ class Param:
 
     def descriptor(self) -> Any:
         """The ``rcl_interfaces/ParameterDescriptor`` of this parameter."""
-        from rcl_interfaces.msg import (FloatingPointRange, IntegerRange, ParameterDescriptor,
-                                        ParameterType)
+        from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor, ParameterType
         types = {bool: ParameterType.PARAMETER_BOOL, int: ParameterType.PARAMETER_INTEGER,
                  float: ParameterType.PARAMETER_DOUBLE, str: ParameterType.PARAMETER_STRING}
         if isinstance(self.default, list):

@@ -31,8 +31,7 @@ from typing import Any
 
 import numpy as np
 
-from shear_cell.nodes.common import (READY_NS, Param, ShearCellNode, ns_to_s, run, s_to_ns,
-                                     stamp_to_ns)
+from shear_cell.nodes.common import READY_NS, Param, ShearCellNode, ns_to_s, run, s_to_ns, stamp_to_ns
 from shear_cell.nodes.follow import CommandFollower
 
 GT_NAMES = ("motor", "spring", "plate")

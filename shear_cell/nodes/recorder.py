@@ -106,7 +106,7 @@ class Recorder(ShearCellNode):
                 try:
                     self._polled.append((k, self.polled_subscription(topic, qos=qos)))
                     continue
-                except Exception as err:  # noqa: BLE001 - rclpy internals changed: use callbacks
+                except Exception as err:
                     self.get_logger().warning(f"{topic}: polled subscription failed ({err}); "
                                               "using a callback")
             self.subscription(topic, self._callback(k), raw=True, qos=qos)
@@ -162,7 +162,7 @@ class Recorder(ShearCellNode):
         log_ns = np.maximum(t_ns, 0)  # log times >= 0 (progress 'ready' is -1 s)
         try:
             self.writer.write_batch(self._topics, idx, log_ns, cdrs)
-        except Exception as err:  # noqa: BLE001 - count it, keep recording the rest
+        except Exception as err:
             self.error(f"cannot write {idx.size} message(s) at {int(log_ns[0])} ns: {err}")
             return
         counts = np.bincount(idx, minlength=len(self._topics))
@@ -193,7 +193,7 @@ class Recorder(ShearCellNode):
         try:
             scene, _ = scene_from_yaml(deserialize_message(cdr, String).data)
             self._gt_period_ns = int(round(1e9 / scene.output.rate))
-        except Exception as err:  # noqa: BLE001 - a bad scene must not stop the recording
+        except Exception as err:
             self.error(f"cannot parse /shear_cell/scene: {err}")
 
     def _check_gaps(self, t_ns: np.ndarray) -> None:

@@ -18,9 +18,24 @@ import numpy as np
 from shear_cell.errors import ParameterError, SimulationError
 from shear_cell.motor.drive import DriveProfile, drive_from_spec
 from shear_cell.plate.friction import friction_law, friction_params
-from shear_cell.plate.kernels import (N_OUT, N_STATE, O_PHI, O_S, O_STUCK, O_T, O_TD, O_TH, O_TS,
-                                      O_V, O_W, SCHEMES, ST_STUCK, ST_T, ST_TREF,
-                                      advance)
+from shear_cell.plate.kernels import (
+    N_OUT,
+    N_STATE,
+    O_PHI,
+    O_S,
+    O_STUCK,
+    O_T,
+    O_TD,
+    O_TH,
+    O_TS,
+    O_V,
+    O_W,
+    SCHEMES,
+    ST_STUCK,
+    ST_T,
+    ST_TREF,
+    advance,
+)
 from shear_cell.plate.landscape import make_landscape
 from shear_cell.scenes.spec import Scene
 

@@ -67,7 +67,7 @@ def _decompress(data: bytes, compression: str, size: int) -> bytes | None:
     return None
 
 
-def _plan(storage: Any, topic: str) -> tuple[Any, int, list[Any]] | None | bool:
+def _plan(storage: Any, topic: str) -> tuple[Any, int, list[Any]] | bool | None:
     cids = [cid for cid, ch in storage.channels.items() if ch.topic == topic]
     if not cids:
         return False  # topic absent from this file

@@ -30,12 +30,12 @@ __all__ = [
     "QosSpec",
     "TopicSpec",
     "contract_path",
+    "offered_qos_yaml",
     "qos",
     "qos_profiles",
     "rosbags_qos",
     "topic",
     "topics",
-    "offered_qos_yaml",
 ]
 
 CLOCK = "/clock"

@@ -8,7 +8,6 @@ chunks of ~1 MiB and sqlite3 pages as it goes.
 from __future__ import annotations
 
 import functools
-
 import shutil
 from collections.abc import Iterable, Mapping, Sequence
 from pathlib import Path
@@ -21,7 +20,7 @@ from numpy.typing import NDArray
 from shear_cell.errors import BagError
 from shear_cell.recording import messages, topics
 
-__all__ = ["STORAGES", "BagWriter", "SCENE_KEY", "SEED_KEY"]
+__all__ = ["SCENE_KEY", "SEED_KEY", "STORAGES", "BagWriter"]
 
 STORAGES: tuple[str, ...] = ("mcap", "sqlite3")
 #: custom_data keys of the bag metadata written by shear_cell.
@@ -247,7 +246,7 @@ def _bulk_kind(writer: Any) -> str | None:
     return None
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _dist_version(name: str) -> str:
     """Installed version of distribution ``name`` ('' if absent); cached (metadata lookups are slow)."""
     from importlib.metadata import PackageNotFoundError, version

@@ -63,7 +63,7 @@ _Loader.add_implicit_resolver(
         |\.[0-9_]+(?:[eE][-+]?[0-9]+)?
         |[-+]?\.(?:inf|Inf|INF)
         |\.(?:nan|NaN|NAN))$""",
-        re.X,
+        re.VERBOSE,
     ),
     list("-+0123456789."),
 )
@@ -71,7 +71,7 @@ _Loader.add_implicit_resolver(
 
 def _load_yaml(text: str, where: str) -> Any:
     try:
-        return yaml.load(text, Loader=_Loader)  # noqa: S506 (SafeLoader subclass)
+        return yaml.load(text, Loader=_Loader)
     except yaml.YAMLError as err:
         raise SceneError(f"{where}: invalid YAML: {err}") from err
 

@@ -21,7 +21,7 @@ import numpy as np
 
 from shear_cell.errors import ParameterError
 
-__all__ = ["SlipEvents", "detect_slip_events", "StreamingSlipDetector"]
+__all__ = ["SlipEvents", "StreamingSlipDetector", "detect_slip_events"]
 
 _FIELDS = ("t_start", "duration", "size", "torque_drop", "peak_velocity", "phi_start", "tau_start", "tau_end")
 
