@@ -31,6 +31,8 @@ setup(
         (f"share/{PACKAGE}/config", glob("config/*.yaml")),
         (f"share/{PACKAGE}/launch", glob("launch/*.launch.py")),
         (f"share/{PACKAGE}/msg_docs", glob("msg_docs/*")),
+        # the user-facing CLI on PATH (the node executables stay in lib/shear_cell for ros2 run)
+        ("bin", ["scripts/bin/shear-cell"]),
     ],
     install_requires=["setuptools"],
     zip_safe=False,
