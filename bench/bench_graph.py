@@ -1,6 +1,15 @@
-"""Benchmark: throughput of the ROS 2 node graph (zero-loss real-time factor).
+"""Benchmark: throughput of the ROS 2 node graph (zero-loss real-time factor) and its input decoding.
 
-Run: ``python bench/bench_graph.py [--duration 10] [--factors 0 1 2 5 10 20]``.
+Run: ``python bench/bench_graph.py [--duration 10] [--factors 0 1 2 5 10 20] [--smoke] [--report DIR]``.
+
+Decoding (in process, no graph): the nodes read ``encoder/joint_states`` with
+:class:`shear_cell.nodes.decode.JointStateDecoder`; measured side by side on
+the same samples: the package's own layout (template), a foreign driver's
+layout (other names and order, velocity, a frame: template learned from the
+first message) and the general path (rclpy ``deserialize_message`` and a
+lookup by name, what every message of an unknown layout costs), in
+messages per second.
+
 For each requested real-time factor R it runs ``shear-cell bringup`` (six
 node processes on a private domain) for ``--duration`` seconds of simulated
 time, then checks the bag for zero loss: ``/ground_truth/joint_states``,
@@ -44,7 +53,11 @@ import numpy as np
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
+import benchlib
+
 from shear_cell.recording.reader import BagReader
+
+BENCH_PROTOCOL = 1
 
 SCENE_ARGS = ["--scene", "paper", "--set", "drive.omega=0.05", "--set", "friction.tau0=0.02",
               "--set", "friction.gamma=0.05", "--set", "landscape.D=1e-4"]
@@ -62,7 +75,7 @@ def check_bag(bag: Path, duration: float, window: int = 51) -> dict[str, object]
     samples without an estimate at the end (0 when the estimator flushes, at
     most ``window // 2`` otherwise).
     """
-    n = int(round(duration * 1000)) + 1
+    n = round(duration * 1000) + 1
     problems: list[str] = []
     with BagReader(bag) as r:
         data = {t: r.read_all(t)["t_ns"] for t in ("/ground_truth/joint_states", "/ground_truth/friction",
@@ -113,7 +126,7 @@ def run_once(root: Path, factor: float, duration: float, scene_args: list[str], 
         cmd += ["--param", p]
     load = os.getloadavg()[0]
     t0 = time.monotonic()
-    proc = subprocess.run(cmd, env=env, cwd=work, text=True, capture_output=True)
+    proc = subprocess.run(cmd, env=env, cwd=work, text=True, capture_output=True, check=False)
     wall = time.monotonic() - t0
     row: dict[str, object] = {"root": str(root), "requested": factor, "rc": proc.returncode,
                               "wall_total": wall, "load": load}
@@ -124,8 +137,8 @@ def run_once(root: Path, factor: float, duration: float, scene_args: list[str], 
     if proc.returncode == 0 and bag.exists():
         row.update(check_bag(bag, duration))
     else:
-        row.update(ok=False, problems=[f"bringup exit code {proc.returncode}: {proc.stdout[-2000:]}"
-                                       f"{proc.stderr[-2000:]}"])
+        tail = proc.stdout[-2000:] + proc.stderr[-2000:]
+        row.update(ok=False, problems=[f"bringup exit code {proc.returncode}: {tail}"])
     if not row["ok"] and keep is not None:  # keep the evidence
         keep.mkdir(parents=True, exist_ok=True)
         for src in (bag, Path(f"{bag}.logs")):
@@ -145,11 +158,58 @@ def fmt(row: dict[str, object], label: str) -> str:
             f"load {row['load']:.1f}  CPU {total:5.1f} s ({cpu_txt})")
 
 
+def decode_rates(n: int, repeat: int = 3) -> list[tuple[str, float, int]]:
+    """Messages per second of the three decode paths, on ``n`` encoder messages each (best of ``repeat``)."""
+    from rclpy.serialization import deserialize_message
+    from sensor_msgs.msg import JointState
+
+    from shear_cell.nodes.decode import JointStateDecoder
+    from shear_cell.recording import messages
+
+    t_ns = np.arange(n, dtype=np.int64) * 1_000_000
+    pos = np.column_stack([np.arange(n) * 5e-5, np.arange(n) * 3e-5])
+    own = messages.joint_state_cdr(t_ns, ("motor", "plate"), pos)
+    foreign = messages.joint_state_cdr(t_ns, ("plate_joint", "aux", "motor_joint"),
+                                       np.column_stack([pos[:, 1], np.zeros(n), pos[:, 0]]),
+                                       np.ones((n, 3)), frame_id="encoder_link")
+
+    def rclpy_msg(raw: bytes) -> object:
+        return deserialize_message(raw, JointState)
+
+    def decode_all(dec: JointStateDecoder, raws: list[bytes]) -> int:
+        return sum(len(dec.decode(raws[k:k + 50])) for k in range(0, len(raws), 50))  # the nodes' batches
+
+    def general_all(dec: JointStateDecoder, raws: list[bytes]) -> int:
+        # every message by the general path: what each message of an unknown layout costs
+        return sum(not isinstance(dec._general(raw), str) for raw in raws)
+
+    cases = (("own layout, template", ["motor", "plate"], own, decode_all),
+             ("foreign layout, template learned from its first message", ["motor_joint", "plate_joint"],
+              foreign, decode_all),
+             ("general path (rclpy deserialize_message, joints by name)", ["motor_joint", "plate_joint"],
+              foreign, general_all))
+    rows = []
+    for label, joints, raws, run in cases:
+        best, decoded = float("inf"), 0
+        for _ in range(repeat):
+            dec = JointStateDecoder(joints, rclpy_msg)
+            t0 = time.perf_counter()
+            decoded = run(dec, raws)
+            best = min(best, time.perf_counter() - t0)
+        rows.append((label, len(raws) / best, decoded))
+    return rows
+
+
 def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--duration", type=float, default=10.0, help="simulated seconds per run (default 10)")
-    ap.add_argument("--factors", type=float, nargs="+", default=[0, 1, 2, 5, 10, 20],
-                    help="requested real-time factors; 0 = as fast as possible")
+    benchlib.add_report_args(ap)
+    ap.add_argument("--duration", type=float, default=None,
+                    help="simulated seconds per graph run (default 10; --smoke: 1)")
+    ap.add_argument("--factors", type=float, nargs="+", default=None,
+                    help="requested real-time factors; 0 = as fast as possible (default 0 1 5; --smoke: none, "
+                         "the graph's start-up alone takes longer than a smoke run may: give --factors 0 to run one)")
+    ap.add_argument("--decode-messages", type=int, default=None,
+                    help="messages per decode measurement (default 100000; --smoke: 2000)")
     ap.add_argument("--root", action="append", default=None, type=Path,
                     help="source tree(s) to run (default: this checkout); repeat to compare")
     ap.add_argument("--repeat", type=int, default=1, help="runs per factor and root (default 1)")
@@ -162,23 +222,57 @@ def main() -> int:
                     help="copy bags and logs of runs with loss here")
     ap.add_argument("--json", type=Path, default=ROOT / "bench" / "out" / "bench_graph.json")
     args = ap.parse_args()
+    duration = args.duration or (1.0 if args.smoke else 10.0)
+    factors = args.factors if args.factors is not None else ([] if args.smoke else [0.0, 1.0, 5.0])
+    n_decode = args.decode_messages or (2000 if args.smoke else 100_000)
     roots = [r.resolve() for r in (args.root or [ROOT])]
     scene_args = args.scene_args.split() if args.scene_args else SCENE_ARGS
+    print(f"decoding {n_decode} encoder messages per path")
+    decode = decode_rates(n_decode)
+    for label, rate, checked in decode:
+        print(f"  {label}: {rate:,.0f} msg/s ({checked} decoded)")
     rows = []
-    print(f"{args.duration:g} s simulated per run; {os.cpu_count()} cores; roots {[str(r) for r in roots]}")
+    print(f"{duration:g} s simulated per run; {os.cpu_count()} cores; roots {[str(r) for r in roots]}")
     with tempfile.TemporaryDirectory(prefix="bench_graph_") as tmp:
-        for factor in args.factors:
+        for factor in factors:
             for _ in range(args.repeat):
                 for root in roots:
-                    row = run_once(root, factor, args.duration, scene_args, args.param, Path(tmp),
+                    row = run_once(root, factor, duration, scene_args, args.param, Path(tmp),
                                    args.domain_id, args.keep_failed)
                     rows.append(row)
                     print(fmt(row, root.name), flush=True)
                     for p in row.get("problems", []):  # type: ignore[union-attr]
                         print(f"{'':12s}{p}")
-    args.json.parent.mkdir(parents=True, exist_ok=True)
-    args.json.write_text(json.dumps(rows, indent=1, default=str))
-    print(f"wrote {args.json}")
+    if not args.smoke:
+        args.json.parent.mkdir(parents=True, exist_ok=True)
+        args.json.write_text(json.dumps({"graph": rows, "decode": decode}, indent=1, default=str))
+        print(f"wrote {args.json}")
+    own_rate = decode[0][1]
+    intro = (f"Node graph: `shear-cell bringup` (six node processes, 1 kHz ground truth and encoder) for "
+             f"{duration:g} s of simulated time per run; zero loss checked in the bag (contiguous 1 ms stamps "
+             "of ground truth and encoder, one estimate per encoder sample). R = 0: as fast as the graph "
+             "keeps up.")
+    decode_intro = (f"Decoding `encoder/joint_states` ({n_decode} messages per path, batches of 50 as in the "
+                    "nodes, best of 3, in one process):")
+    if not rows:
+        intro += " (Not run here: --smoke without --factors.)"
+    body = "\n\n".join([
+        intro,
+        benchlib.md_table(["tree", "requested R", "achieved R", "loss", "lead stalls", "CPU s (all nodes)",
+                           "load"],
+                          [(Path(str(r["root"])).name, r["requested"], r.get("achieved", float("nan")),
+                            "none" if r["ok"] else "LOSS", r.get("stalls", "?"),
+                            sum(r.get("cpu", {}).values()) if r.get("cpu") else float("nan"),  # type: ignore[union-attr]
+                            r["load"]) for r in rows]),
+        decode_intro,
+        benchlib.md_table(["path", "messages/s", "/ own template"],
+                          [(label, rate, rate / own_rate) for label, rate, _ in decode]),
+    ])
+    targets = [benchlib.Target(11, 5, "node graph at 1 kHz within 1.5x of the rclpy ceiling",
+                               "within 1.5x of the rclpy ceiling", "not measured", None,
+                               "the bare raw publisher/subscriber chain (the ceiling) is not built yet; "
+                               "the achieved factors above are the graph's own")]
+    benchlib.write_section(args.report, __file__, "Node graph (bench_graph)", body, targets=targets)
     return 0 if all(r["ok"] for r in rows) else 1
 
 

@@ -1,29 +1,44 @@
-"""Benchmark: numba rk4 slip loop vs the same loop in C (gcc -O2) vs pure Python.
+"""The compiled model: slip loop vs C, landscape cost per query, O(1) sticks, overdamped vs rk4.
 
-Run: ``python bench/bench_kernels.py [--steps N]``. The numba side is the
-real simulator (:class:`shear_cell.plate.Simulator`, scheme rk4, no
-landscape, one output sample per 1000 steps, a sliding scene so every step
-is a slip step); C and Python integrate the same equations with the same
-scheme and step. Prints time per step and the ratios (targets of issue #2:
-numba / C <= 1.5, Python / numba >= 40).
+Everything measured side by side in this one process (process CPU time):
+
+1. The RK4 slip loop: numba (the real :class:`~shear_cell.plate.Simulator`,
+   no landscape, one sample per 1000 steps, a sliding scene) vs the same
+   loop in C (``bench/c_reference/rk4.c``, gcc -O2) vs a hand-written
+   pure-Python loop; then the production configuration with the OU landscape.
+2. The landscape: CPU per query of ``ou`` and ``gamma`` of shapes 0.5 to 100
+   at the angle spacing of an integrator (5e-6 rad), and ``paper_gamma`` /
+   ``paper`` per simulated second.
+3. Sticks cost O(1): one simulated day at omega_D = 1e-5 rad/s (ground truth
+   at 1 Hz), and the cost of one ground-truth sample inside a stick.
+4. The overdamped stepper (I = 0, linear friction) vs rk4 on the same
+   paper-like parameters (I = 0.01), CPU per simulated second.
+
+Run: ``python bench/bench_kernels.py [--smoke] [--report DIR]``.
 """
 from __future__ import annotations
 
 import argparse
 import math
-import os
 import shutil
 import subprocess
 import sys
 import tempfile
 import time
+import warnings
 from dataclasses import replace
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
+sys.path.insert(0, str(ROOT / "bench"))
+import benchlib
 
 from shear_cell.plate import Simulator
+from shear_cell.plate.landscape import Landscape
+from shear_cell.scenes import SceneWarning, load_scene
 from shear_cell.scenes.spec import (
     DriveSpec,
     FrictionSpec,
@@ -35,14 +50,14 @@ from shear_cell.scenes.spec import (
     SpringSpec,
 )
 
+BENCH_PROTOCOL = 1
 DT = 1e-4
 SCENE = Scene(drive=DriveSpec(omega=1.0), spring=SpringSpec(kappa=0.36), plate=PlateSpec(inertia=0.01),
               friction=FrictionSpec(law="log", tau0=0.1, gamma=0.03, omega0=0.1),
               landscape=LandscapeSpec(law="none", D=0.0), integrator=IntegratorSpec("rk4", DT),
               output=OutputSpec(rate=1.0 / (1000 * DT)))
-
-
 SCENE_OU = replace(SCENE, landscape=LandscapeSpec(law="ou", D=1e-3, a=1.0))
+DAY = 86400.0
 
 
 def python_loop(n: int, h: float) -> tuple[float, float]:
@@ -54,13 +69,17 @@ def python_loop(n: int, h: float) -> tuple[float, float]:
 
     s, phi, v, inv_i = tau0 / kappa, 0.0, 0.0, 1.0 / inertia
     for _ in range(n):
-        k1p = max(v, 0.0); k1s = omega - k1p; k1v = (kappa * s - tau_d(v)) * inv_i  # noqa: E702
-        s2 = s + 0.5 * h * k1s; v2 = v + 0.5 * h * k1v  # noqa: E702
-        k2p = max(v2, 0.0); k2s = omega - k2p; k2v = (kappa * s2 - tau_d(v2)) * inv_i  # noqa: E702
-        s3 = s + 0.5 * h * k2s; v3 = v + 0.5 * h * k2v  # noqa: E702
-        k3p = max(v3, 0.0); k3s = omega - k3p; k3v = (kappa * s3 - tau_d(v3)) * inv_i  # noqa: E702
-        s4 = s + h * k3s; v4 = v + h * k3v  # noqa: E702
-        k4p = max(v4, 0.0); k4s = omega - k4p; k4v = (kappa * s4 - tau_d(v4)) * inv_i  # noqa: E702
+        k1p = max(v, 0.0)
+        k1s, k1v = omega - k1p, (kappa * s - tau_d(v)) * inv_i
+        s2, v2 = s + 0.5 * h * k1s, v + 0.5 * h * k1v
+        k2p = max(v2, 0.0)
+        k2s, k2v = omega - k2p, (kappa * s2 - tau_d(v2)) * inv_i
+        s3, v3 = s + 0.5 * h * k2s, v + 0.5 * h * k2v
+        k3p = max(v3, 0.0)
+        k3s, k3v = omega - k3p, (kappa * s3 - tau_d(v3)) * inv_i
+        s4, v4 = s + h * k3s, v + h * k3v
+        k4p = max(v4, 0.0)
+        k4s, k4v = omega - k4p, (kappa * s4 - tau_d(v4)) * inv_i
         c = h / 6.0
         s += c * (k1s + 2 * k2s + 2 * k3s + k4s)
         phi += c * (k1p + 2 * k2p + 2 * k3p + k4p)
@@ -68,60 +87,153 @@ def python_loop(n: int, h: float) -> tuple[float, float]:
     return phi, v
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--steps", type=int, default=2_000_000, help="steps for numba and C")
-    args = ap.parse_args()
-    n = args.steps
+def cpu_run(scene: Scene, t_end: float, seed: int = 1, t_start: float = 0.0) -> tuple[float, Simulator]:
+    """Process CPU time (s) of ``Simulator(scene).run(t_end)`` after ``run(t_start)``, kernels compiled."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", SceneWarning)
+        Simulator(scene, seed).run(min(t_end, 0.01))
+        sim = Simulator(scene, seed)
+    sim.run(t_start)
+    c0 = time.process_time()
+    sim.run(t_end)
+    return time.process_time() - c0, sim
+
+
+def slip_loop(n: int) -> list[list[object]]:
     t_det = 0.1 / (0.36 * 1.0)
-    Simulator(SCENE, 0).run(0.5)  # compile
-    sim = Simulator(SCENE, 0)
-    sim.run(t_det)
-    t1 = time.perf_counter()
-    sim.run(t_det + n * DT)
-    t_numba = (time.perf_counter() - t1) / n
+    c_numba, _ = cpu_run(SCENE, t_det + n * DT, t_start=t_det)
+    t_numba = c_numba / n
+    t_c = math.nan
     gcc = shutil.which("gcc")
-    t_c = float("nan")
     if gcc:
         with tempfile.TemporaryDirectory() as tmp:
             exe = Path(tmp) / "rk4"
-            subprocess.run([gcc, "-O2", "-o", str(exe), str(ROOT / "bench/c_reference/rk4.c"), "-lm"],
-                           check=True)
+            subprocess.run([gcc, "-O2", "-o", str(exe), str(ROOT / "bench/c_reference/rk4.c"), "-lm"], check=True)
             out = subprocess.run([str(exe), str(n), str(DT)], check=True, capture_output=True, text=True)
             t_c = float(out.stdout.split()[2]) / n
     n_py = max(n // 50, 1000)
-    t1 = time.perf_counter()
+    c0 = time.process_time()
     python_loop(n_py, DT)
-    t_py = (time.perf_counter() - t1) / n_py
-    # the simulator's own kernel interpreted by CPython (numba disabled)
-    n_nojit = max(n // 500, 200)
-    code = ("import sys, time; sys.path.insert(0, %r); import bench_kernels as b; "
-            "from shear_cell.plate import Simulator; s = Simulator(b.SCENE, 0); "
-            "t0 = 0.1 / 0.36; s.run(t0); t1 = time.perf_counter(); s.run(t0 + %d * b.DT); "
-            "print((time.perf_counter() - t1) / %d)") % (str(ROOT / "bench"), n_nojit, n_nojit)
-    env = {**os.environ, "NUMBA_DISABLE_JIT": "1"}
-    out = subprocess.run([sys.executable, "-c", code], check=True, capture_output=True, text=True,
-                         env=env)
-    t_nojit = float(out.stdout.split()[-1])
-    print(f"per step: numba {t_numba * 1e9:.1f} ns, C -O2 {t_c * 1e9:.1f} ns, "
-          f"Python (hand loop) {t_py * 1e9:.1f} ns, Python (simulator kernel, no JIT) "
-          f"{t_nojit * 1e9:.1f} ns")
-    print(f"numba / C = {t_numba / t_c:.2f} (target <= 1.5); "
-          f"Python hand loop / numba = {t_py / t_numba:.1f}, "
-          f"no-JIT kernel / numba = {t_nojit / t_numba:.1f} (target >= 40)")
-    # the production configuration: the same scene with the quenched OU landscape
-    # (dyadic bridge refinement, hash normals), numba vs the same code interpreted
-    sim = Simulator(SCENE_OU, 0)
-    sim.run(t_det)
-    t1 = time.perf_counter()
-    sim.run(t_det + n * DT)
-    t_ou = (time.perf_counter() - t1) / n
-    code_ou = code.replace("b.SCENE", "b.SCENE_OU")
-    out = subprocess.run([sys.executable, "-c", code_ou], check=True, capture_output=True, text=True,
-                         env=env)
-    t_ou_nojit = float(out.stdout.split()[-1])
-    print(f"with the OU landscape, per simulated step: numba {t_ou * 1e9:.1f} ns, "
-          f"no-JIT {t_ou_nojit * 1e9:.1f} ns: no-JIT / numba = {t_ou_nojit / t_ou:.1f} (target >= 40)")
+    t_py = (time.process_time() - c0) / n_py
+    c_ou, _ = cpu_run(SCENE_OU, t_det + n * DT, t_start=t_det)
+    t_ou = c_ou / n
+    return [["numba: Simulator, rk4, no landscape", t_numba * 1e9, 1.0],
+            ["C -O2 (bench/c_reference/rk4.c)", t_c * 1e9, t_c / t_numba],
+            ["pure-Python hand loop", t_py * 1e9, t_py / t_numba],
+            ["numba: Simulator, rk4, OU landscape", t_ou * 1e9, t_ou / t_numba]]
+
+
+def landscape_costs(n: int) -> list[list[object]]:
+    rows = []
+    phi = 0.1 + np.arange(n) * 5e-6
+    for law, shape in [("ou", 1.0), ("gamma", 0.5), ("gamma", 2.0), ("gamma", 10.0), ("gamma", 50.0),
+                       ("gamma", 100.0)]:
+        ls = Landscape(LandscapeSpec(law=law, D=1e-3, a=1.0, shape=shape), 1)
+        ls(phi[:10])
+        c0 = time.process_time()
+        ls(phi)
+        per = (time.process_time() - c0) / n
+        rows.append([law if law == "ou" else f"gamma, shape {shape:g} ({round(2 * shape)} OU components)",
+                     per * 1e9])
+    ou = rows[0][1]
+    for r in rows:
+        r.append(float(r[1]) / float(ou))
+    return rows
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
+    benchlib.add_report_args(ap)
+    ap.add_argument("--steps", type=int, default=2_000_000, help="steps of the slip-loop comparison")
+    args = ap.parse_args()
+    smoke = args.smoke
+    n = 20_000 if smoke else args.steps
+    loop = slip_loop(n)
+    for r in loop:
+        print(r, flush=True)
+    lcost = landscape_costs(5_000 if smoke else 400_000)
+    for r in lcost:
+        print(r, flush=True)
+    t_scene = 30.0 if smoke else 2000.0
+    c_paper, _ = cpu_run(load_scene("paper"), t_scene)
+    c_gamma, _ = cpu_run(load_scene("paper_gamma"), t_scene)
+    print("paper / paper_gamma", c_paper, c_gamma, flush=True)
+    # sticks: one day at 1e-5 rad/s
+    day = 2000.0 if smoke else DAY
+    sticks = []
+    for name in ("paper", "paper_gamma", "coulomb"):
+        sc = load_scene(name, ["drive.omega=1e-5", "output.rate=1"])
+        c, _ = cpu_run(sc, day)
+        sim = Simulator(sc, 1, record_transitions=True)
+        gt = sim.run(day)
+        tr = sim.pop_transitions()
+        sticks.append([name, day, c, int(tr.detach.sum()), float(np.mean(gt.stuck))])
+        print("stick", sticks[-1], flush=True)
+    stick_only = load_scene("coulomb", ["drive.omega=1e-5", "output.rate=1000"])
+    t_hold = 200.0 if smoke else 2000.0  # the first detachment is at 3056 s: all stuck
+    c_hold, _ = cpu_run(stick_only, t_hold)
+    per_sample = c_hold / (t_hold * 1000.0)
+    # overdamped vs rk4 on the same paper-like parameters
+    t_od = 30.0 if smoke else 2000.0
+    rk4 = load_scene("paper", ["friction.law=linear"])
+    od = load_scene("paper", ["plate.inertia=0", "friction.law=linear", "integrator.scheme=overdamped"])
+    c_rk4, _ = cpu_run(rk4, t_od)
+    c_od, _ = cpu_run(od, t_od)
+    abbm = load_scene("abbm")
+    c_abbm, _ = cpu_run(abbm, t_od)
+    print("od", c_rk4, c_od, c_abbm, flush=True)
+
+    paper_day = sticks[0]
+    body = "\n".join([
+        (f"1. The RK4 slip loop, {n} steps of {DT:g} s on a sliding scene (omega_D = 1 rad/s, log law), "
+        "CPU per step:"),
+        "",
+        benchlib.md_table(["loop", "ns per step", "/ numba"], loop),
+        "",
+        ("The compiled loop runs at C speed; with the landscape the cost per step is the landscape's "
+        "(four exact queries per rk4 step: section 2)."),
+        "",
+        ("2. The quenched landscape: CPU per query at a spacing of 5e-6 rad (an rk4 stage at 0.05 rad/s and "
+        "dt = 1e-4 s). The gamma law samples the geometry of the n-dimensional OU vector (two normals and a "
+        "chi-square per refinement level) instead of its n components, so its cost does not grow with the "
+        "shape:"),
+        "",
+        benchlib.md_table(["law", "ns per query", "/ ou"], lcost),
+        "",
+        (f"Scenes, {t_scene:g} s simulated: `paper` {c_paper:.3g} s, `paper_gamma` {c_gamma:.3g} s of CPU: "
+        f"paper_gamma / paper = {c_gamma / c_paper:.2f} (the issue measured 6.5 with 20 separate components; "
+        "the two scenes' trajectories differ, so this ratio also holds their different slip activity)."),
+        "",
+        (f"3. Sticks: one simulated day ({day:g} s) at omega_D = 1e-5 rad/s, ground truth at 1 Hz. A stick "
+        "costs O(1) (closed-form detachment); what remains is the slips:"),
+        "",
+        benchlib.md_table(["scene", "simulated (s)", "CPU (s)", "slips", "stuck fraction"], sticks),
+        "",
+        (f"One ground-truth sample inside a stick costs {per_sample * 1e9:.0f} ns (coulomb scene, 1 kHz, "
+        f"{t_hold:g} s all stuck), so a day at 1 kHz is {per_sample * DAY * 1000:.1f} s of output alone, "
+        "whatever the integrator."),
+        "",
+        (f"4. The overdamped stepper: {t_od:g} s of the paper parameters with linear friction, "
+        f"I = 0.01 and rk4 (dt 1e-4 s): {c_rk4:.3g} s; I = 0 and the overdamped stepper (dt 1e-4 s): "
+        f"{c_od:.3g} s (ratio overdamped / rk4 = {c_od / c_rk4:.2f}); the `abbm` scene (dt 1e-3 s): "
+        f"{c_abbm:.3g} s. The stepper was ~70x slower before: it located every stop by 12 bisections of the "
+        "step, and on the rough landscape of the ABBM regime the plate stops at almost every step and "
+        "re-detached at once, so time advanced by as little as dt/4096 per cycle (Zeno-like); the "
+        "left-point rule now sticks the plate at the step's end (its frozen velocity is never negative "
+        "inside the step) and the closed-form stick takes over."),
+    ])
+    targets = [
+        benchlib.Target(11, 3, "stick phases O(1): one day at omega_D = 1e-5 rad/s (paper, ground truth 1 Hz)",
+                        "< 1 s of compute", f"{paper_day[2]:.3g} s ({paper_day[3]} slips, stuck "
+                        f"{100 * paper_day[4]:.2f} %)", None if smoke else paper_day[2] < 1.0,
+                        "the sticks cost O(1); the time left is the slips (rk4, dt 1e-4 s, 4 landscape queries "
+                        "per step)"),
+        benchlib.Target(11, 4, "overdamped stepper vs rk4 on the same slip (CPU per simulated second)",
+                        "<= 1x", f"{c_od / c_rk4:.2f}x", None if smoke else c_od / c_rk4 <= 1.0,
+                        "was ~70x: stop location by bisection and Zeno-like re-detachments"),
+    ]
+    benchlib.write_section(args.report, __file__, "The compiled model: slip loop, landscape, sticks, overdamped",
+                           body, targets=targets)
     return 0
 
 

@@ -40,10 +40,9 @@ from pathlib import Path
 
 import numpy as np
 
-from shear_cell.analysis.bootstrap import corrector_for
 from shear_cell.analysis.friction_fit import fit_friction_likelihood
 from shear_cell.analysis.options import AnalysisOptions, options_from_mapping, parse_option_items
-from shear_cell.analysis.pipeline import analyze_bag, analyze_chunks
+from shear_cell.analysis.pipeline import analyze_bag, analyze_simulated
 from shear_cell.estimator.resample import resample_on_angle
 from shear_cell.offline import simulate_encoder, simulate_to_bag
 from shear_cell.plate.simulator import Simulator
@@ -73,10 +72,7 @@ def fit_truth(scene, seed: int, duration: float, step: float, threshold: float) 
 def analyze_in_memory(scene, seed: int, duration: float, options: AnalysisOptions):
     """The bag path without the bag: ``offline.simulate_encoder`` yields the samples the bag would record
     (test_analysis_recovery::test_in_memory_samples_equal_the_bag); same bootstrap seed as analyze_bag."""
-    corrector = corrector_for(scene, seed, options)
-    chunks = ((s.t, s.theta_d, s.phi) for _, s in simulate_encoder(scene, seed, duration))
-    return analyze_chunks(chunks, kappa=scene.spring.kappa, inertia=scene.plate.inertia, rate=scene.encoder.rate,
-                          options=options, resolution=scene.encoder.resolution, bias_corrector=corrector)
+    return analyze_simulated(scene, seed, duration, simulate=simulate_encoder, options=options)
 
 
 def fit_bag(scene, seed: int, duration: float, workdir: Path, options: AnalysisOptions,
@@ -87,9 +83,13 @@ def fit_bag(scene, seed: int, duration: float, workdir: Path, options: AnalysisO
     else:
         path = workdir / f"bag_{seed}"
         simulate_to_bag(scene, seed, duration, path, progress=False)
-        res = analyze_bag(path, options=options).to_flat()
-    lik = {k: res[f"friction.{k}"] for k in ("tau0", "gamma", "omega0")}
-    lik.update(D=res["stochastic_torque.likelihood.D"], a=res["stochastic_torque.likelihood.a"])
+        res = analyze_bag(path, options=options, simulate=simulate_encoder).to_flat()
+    # the raw fits (reported or not: this bench measures the estimators themselves)
+    lik = {k: res[f"friction.likelihood.uncorrected.{k}"] for k in KEYS}
+    if res["friction.likelihood.bias_correction"] == "bootstrap":
+        for k in KEYS:
+            b, t = res[f"friction.likelihood.bootstrap.{k}"], res[f"friction.likelihood.bootstrap_truth.{k}"]
+            lik[k] = lik[k] - (b - t) if k == "tau0" else lik[k] * t / b
     lik["errors"] = {k: res[f"friction.{k}_err"] for k in ("tau0", "gamma", "omega0")}
     lik["errors"].update(D=res["stochastic_torque.likelihood.D_err"], a=res["stochastic_torque.likelihood.a_err"])
     lik["L"] = res["friction.likelihood.angle_span"]

@@ -1,116 +1,326 @@
-"""Work-precision diagram: what accuracy costs in time, for every slip scheme.
+"""What accuracy costs: work-precision of the slip schemes, and solve_ivp at equal accuracy.
 
-For each scheme (euler, rk2, rk4) and a ladder of dt, the scene is simulated
-for ``--duration`` seconds and compared with a reference run (rk4 at
-``dt_ref``); the error is the maximum plate-angle difference over all
-ground-truth samples (rad), the work is the median wall time of
-``--repeat`` runs (s), measured side by side in this one process. The
-measured order (slope of log error vs log dt) is printed per scheme.
+Two parts, every run timed by process CPU time in this one process:
+
+1. Deterministic stick-slip (``deterministic`` scene): each scheme (euler,
+   rk2, rk4) over a ladder of dt against scipy ``solve_ivp`` DOP853 with
+   event detection at rtol 1e-12 (closed-form sticks): the largest error of
+   the slip durations, slip sizes and of the plate angle along the run.
+   Measured orders. Then what a user would write instead -- ``solve_ivp``
+   (RK45, DOP853) with the same events over a ladder of rtol -- and the
+   speed ratio at equal trajectory error.
+2. Stochastic ``paper`` scene on one fixed landscape (one seed): strong
+   error of the first slips' sizes against the finest run (rk4 at
+   1.25e-5 s) on the same landscape; weak errors over a long run (event
+   rate, mean slip duration and size, the duration distribution's
+   Kolmogorov-Smirnov distance, mean velocity) against the finest run, with
+   the noise floor of two converged runs on the same landscape; solve_ivp
+   (RK45) with the landscape as a Python callable at equal strong error.
 
 Usage::
 
-    python bench/work_precision.py [--scene deterministic] [--duration 20] [--out bench/out]
-
-Writes ``work_precision.json`` and ``work_precision.png`` under ``--out``.
-On the ``deterministic`` scene (smooth) the orders are 1, 2, 4; on the
-``paper`` scene the rough landscape (Brownian in phi below phi_c) caps the
-order of every scheme: the diagram shows what extra accuracy then costs.
+    python bench/work_precision.py [--smoke] [--report DIR] [--weak-duration 2000]
 """
 from __future__ import annotations
 
 import argparse
 import json
-import statistics
-import time
-from dataclasses import replace
+import math
+import sys
 from pathlib import Path
 
 import numpy as np
 
-from shear_cell.plate.simulator import Simulator, max_dt
+sys.path.insert(0, str(Path(__file__).resolve().parent))
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+import benchlib
+
+from shear_cell.plate.convergence import (
+    StickSlipRun,
+    reference_stick_slip,
+    simulate_stick_slip,
+    stick_slip_errors,
+)
+from shear_cell.plate.landscape import Landscape
+from shear_cell.plate.simulator import max_dt
 from shear_cell.scenes import load_scene
+from shear_cell.scenes.spec import Scene
 
+BENCH_PROTOCOL = 1
 SCHEMES = ("euler", "rk2", "rk4")
+SEED = 5
 
 
-def run(scene, seed: int, duration: float) -> tuple[np.ndarray, float]:
-    """Plate angle at every sample (rad) and the wall time of the run (s)."""
-    t0 = time.perf_counter()
-    gt = Simulator(scene, seed).run(duration)
-    return gt.phi, time.perf_counter() - t0
+def _slope(x: list[float], y: list[float]) -> float:
+    """Least-squares slope of log y against log x over the finite, resolved points."""
+    pts = [(a, b) for a, b in zip(x, y, strict=True) if b > 1e-13 and math.isfinite(b)]
+    if len(pts) < 2:
+        return math.nan
+    return float(np.polyfit(np.log([p[0] for p in pts]), np.log([p[1] for p in pts]), 1)[0])
 
 
-def main() -> int:
-    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    ap.add_argument("--scene", default="deterministic")
-    ap.add_argument("--duration", type=float, default=20.0, help="simulated time (s)")
-    ap.add_argument("--seed", type=int, default=1)
-    ap.add_argument("--repeat", type=int, default=3)
-    ap.add_argument("--out", default="bench/out")
-    ap.add_argument("--set", dest="overrides", action="append", default=[],
-                    help="scene override (default: output.rate=10, since steps never cross a sample time)")
-    args = ap.parse_args()
-    if not args.overrides:
-        args.overrides = ["output.rate=10"]
+def _best_cost_at(rows: list[dict], key: str, err: float) -> float:
+    """Cheapest CPU time of our runs whose ``key`` error is <= err (nan if none)."""
+    ok = [r["cpu_s"] for r in rows if r[key] <= err]
+    return min(ok) if ok else math.nan
 
-    base = load_scene(args.scene, args.overrides)
-    dt_top = max_dt(base, "rk4")
-    dts = [dt_top / 2 ** k for k in range(1, 8)]
-    ref_scene = replace(base, integrator=replace(base.integrator, scheme="rk4", dt=dts[-1] / 8))
-    run(ref_scene, args.seed, 1.0)  # JIT warm-up outside the timings
-    phi_ref, t_ref = run(ref_scene, args.seed, args.duration)
+
+def deterministic(smoke: bool) -> dict:
+    scene = load_scene("deterministic", ["output.rate=100"])
+    t_end = 70.0 if smoke else 300.0
+    ref = reference_stick_slip(scene, t_end)
+    top = max_dt(scene, "rk4")
+    ks = (0, 3) if smoke else tuple(range(9))
+    rows = []
+    for scheme in SCHEMES:
+        for k in ks:
+            dt = top / 2 ** k
+            if dt > max_dt(scene, scheme):
+                continue
+            run = min((simulate_stick_slip(scene, t_end, scheme=scheme, dt=dt) for _ in range(1 if smoke else 3)),
+                      key=lambda r: r.cpu)
+            e = stick_slip_errors(run, ref)
+            rows.append({"scheme": scheme, "dt_s": dt, "cpu_s": run.cpu, "duration_err_s": e["duration_s"],
+                         "size_err_rad": e["size_rad"], "trajectory_err_rad": e["trajectory_rad"],
+                         "slips": run.t_stop.size})
+            print(f"det {scheme:5s} dt={dt:.3e} cpu={run.cpu:.4f} traj={e['trajectory_rad']:.2e}", flush=True)
+    orders = {}
+    for scheme in SCHEMES:
+        r = [x for x in rows if x["scheme"] == scheme and x["trajectory_err_rad"] < 1e-3]
+        orders[scheme] = {m: _slope([x["dt_s"] for x in r], [x[m] for x in r])
+                          for m in ("duration_err_s", "size_err_rad", "trajectory_err_rad")}
+    ivp = []
+    rtols = (1e-4, 1e-6) if smoke else (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10)
+    for method in ("RK45", "DOP853"):
+        for rtol in rtols:
+            run = reference_stick_slip(scene, t_end, method=method, rtol=rtol, atol=rtol * 1e-3)
+            e = stick_slip_errors(run, ref)
+            best = _best_cost_at(rows, "trajectory_err_rad", e["trajectory_rad"])
+            ivp.append({"method": method, "rtol": rtol, "cpu_s": run.cpu, "trajectory_err_rad": e["trajectory_rad"],
+                        "duration_err_s": e["duration_s"], "size_err_rad": e["size_rad"], "ours_cpu_s": best,
+                        "ratio": run.cpu / best if best > 0 else math.nan})
+            print(f"det solve_ivp {method} rtol={rtol:g} cpu={run.cpu:.3f} traj={e['trajectory_rad']:.2e}", flush=True)
+    return {"scene": "deterministic", "t_end": t_end, "ref_cpu_s": ref.cpu, "ref_slips": int(ref.t_stop.size),
+            "rows": rows, "orders": orders, "solve_ivp": ivp}
+
+
+def _weak_stats(run: StickSlipRun, t_end: float, omega: float) -> dict[str, float]:
+    d = run.durations
+    return {"rate_per_s": d.size / t_end, "mean_duration_s": float(np.mean(d)) if d.size else math.nan,
+            "mean_size_rad": float(np.mean(run.sizes)) if d.size else math.nan,
+            "mean_velocity_ratio": float((run.phi[-1] - run.phi[0]) / (run.t[-1] - run.t[0]) / omega)}
+
+
+def _ks(a: np.ndarray, b: np.ndarray) -> float:
+    if a.size == 0 or b.size == 0:
+        return math.nan
+    grid = np.sort(np.concatenate([a, b]))
+    fa = np.searchsorted(np.sort(a), grid, side="right") / a.size
+    fb = np.searchsorted(np.sort(b), grid, side="right") / b.size
+    return float(np.max(np.abs(fa - fb)))
+
+
+def _weak_errors(run: StickSlipRun, ref: StickSlipRun, t_end: float, omega: float) -> dict[str, float]:
+    a, b = _weak_stats(run, t_end, omega), _weak_stats(ref, t_end, omega)
+    out = {f"{k}_rel_err": abs(a[k] / b[k] - 1.0) for k in ("rate_per_s", "mean_duration_s", "mean_size_rad")}
+    out["mean_velocity_err"] = abs(a["mean_velocity_ratio"] - b["mean_velocity_ratio"])
+    out["duration_ks"] = _ks(run.durations, ref.durations)
+    return out
+
+
+def _strong(run: StickSlipRun, ref: StickSlipRun, n: int) -> float:
+    k = min(n, run.t_stop.size, ref.t_stop.size)
+    if k == 0:
+        return math.nan
+    return float(np.max(np.abs(run.sizes[:k] - ref.sizes[:k])) / np.mean(ref.sizes[:k]))
+
+
+def stochastic(smoke: bool, weak_duration: float) -> dict:
+    scene: Scene = load_scene("paper", ["output.rate=10"])
+    omega = scene.drive.omega
+    t_strong = 80.0  # the first slips: after a few, runs part ways (a near-stop decides differently)
+    t_weak = 60.0 if smoke else weak_duration
+    n_strong = 3
+    dt_ref = 1e-4 if smoke else 1.25e-5
+    dts = (4e-4,) if smoke else (8e-4, 4e-4, 2e-4, 1e-4, 5e-5, 2.5e-5)
+    ref_strong = simulate_stick_slip(scene, t_strong, seed=SEED, scheme="rk4", dt=dt_ref)
+    ref_weak = simulate_stick_slip(scene, t_weak, seed=SEED, scheme="rk4", dt=dt_ref)
+    twin = simulate_stick_slip(scene, t_weak, seed=SEED, scheme="rk4", dt=dt_ref * (1 - 1e-3))
+    floor = _weak_errors(twin, ref_weak, t_weak, omega)
+    floor["strong_rel_err"] = _strong(simulate_stick_slip(scene, t_strong, seed=SEED, scheme="rk4",
+                                                          dt=dt_ref * (1 - 1e-3)), ref_strong, n_strong)
     rows = []
     for scheme in SCHEMES:
         for dt in dts:
-            if dt > max_dt(base, scheme):
-                continue
-            sc = replace(base, integrator=replace(base.integrator, scheme=scheme, dt=dt))
-            times = []
-            for _ in range(args.repeat):
-                phi, wall = run(sc, args.seed, args.duration)
-                times.append(wall)
-            err = float(np.max(np.abs(phi - phi_ref)))
-            rows.append({"scheme": scheme, "dt": dt, "error_rad": err, "wall_s": statistics.median(times)})
-            print(f"{scheme:6s} dt={dt:.3e} s  error={err:.3e} rad  wall={rows[-1]['wall_s']:.4f} s")
-    orders = {}
-    for scheme in SCHEMES:
-        r = [x for x in rows if x["scheme"] == scheme and x["error_rad"] > 1e-13]
-        if len(r) >= 2:
-            slope = np.polyfit(np.log([x["dt"] for x in r]), np.log([x["error_rad"] for x in r]), 1)[0]
-            orders[scheme] = float(slope)
-            print(f"{scheme}: measured order {slope:.2f}")
-    # cost of a target accuracy, as ratios against rk4, measured in this run
-    for target in (1e-4, 1e-6, 1e-8):
-        best = {}
-        for scheme in SCHEMES:
-            ok = [x["wall_s"] for x in rows if x["scheme"] == scheme and x["error_rad"] <= target]
-            if ok:
-                best[scheme] = min(ok)
-        if "rk4" in best:
-            ratios = ", ".join(f"{s} {best[s] / best['rk4']:.2f}x" for s in best)
-            print(f"error <= {target:g} rad: cheapest wall time relative to rk4: {ratios}")
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
-    (out / "work_precision.json").write_text(json.dumps(
-        {"scene": args.scene, "duration": args.duration, "reference_wall_s": t_ref,
-         "rows": rows, "orders": orders}, indent=2))
-    import matplotlib
+            strong = _strong(simulate_stick_slip(scene, t_strong, seed=SEED, scheme=scheme, dt=dt), ref_strong,
+                             n_strong)
+            run = simulate_stick_slip(scene, t_weak, seed=SEED, scheme=scheme, dt=dt)
+            row = {"scheme": scheme, "dt_s": dt, "cpu_s": run.cpu, "cpu_per_sim_s": run.cpu / t_weak,
+                   "strong_rel_err": strong, "slips": int(run.t_stop.size),
+                   **_weak_errors(run, ref_weak, t_weak, omega)}
+            rows.append(row)
+            print(f"sto {scheme:5s} dt={dt:.1e} cpu={run.cpu:.2f} strong={strong:.2e} "
+                  f"rate={row['rate_per_s_rel_err']:.3f} ks={row['duration_ks']:.3f}", flush=True)
+    orders = {s: _slope([r["dt_s"] for r in rows if r["scheme"] == s],
+                        [r["strong_rel_err"] for r in rows if r["scheme"] == s]) for s in SCHEMES}
+    ivp = []
+    for rtol in ((1e-4,) if smoke else (1e-3, 1e-4, 1e-5)):
+        ls = Landscape(scene.landscape, SEED)
+        run = reference_stick_slip(scene, t_strong, landscape=lambda phi, ls=ls: float(ls(phi)),
+                                   method="RK45", rtol=rtol, atol=rtol * 1e-3)
+        err = _strong(run, ref_strong, n_strong)
+        ours = [simulate_stick_slip(scene, t_strong, seed=SEED, scheme=r["scheme"], dt=r["dt_s"]).cpu
+                for r in rows if r["strong_rel_err"] <= err]
+        best = min(ours) if ours else math.nan
+        ivp.append({"method": "RK45", "rtol": rtol, "cpu_s": run.cpu, "strong_rel_err": err, "ours_cpu_s": best,
+                    "ratio": run.cpu / best if best > 0 else math.nan, "slips": int(run.t_stop.size)})
+        print(f"sto solve_ivp RK45 rtol={rtol:g} cpu={run.cpu:.2f} strong={err:.2e}", flush=True)
+    return {"scene": "paper", "seed": SEED, "t_strong": t_strong, "t_weak": t_weak, "n_strong": n_strong,
+            "dt_ref": dt_ref, "ref_cpu_s": ref_weak.cpu, "ref_slips": int(ref_weak.t_stop.size),
+            "noise_floor": floor, "rows": rows, "strong_orders": orders, "solve_ivp": ivp}
 
-    matplotlib.use("Agg")
+
+def _figure(det: dict, sto: dict, report: Path | None) -> str:
+    import matplotlib as mpl
+
+    mpl.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, ax = plt.subplots(figsize=(6, 4.5))
+    fig, axes = plt.subplots(1, 2, figsize=(11, 4.5))
+    ax = axes[0]
     for scheme in SCHEMES:
-        r = [x for x in rows if x["scheme"] == scheme]
-        ax.loglog([x["wall_s"] for x in r], [max(x["error_rad"], 1e-16) for x in r], "o-",
-                  label=f"{scheme} (order {orders.get(scheme, float('nan')):.1f})")
-    ax.set_xlabel("wall time (s)")
+        r = [x for x in det["rows"] if x["scheme"] == scheme]
+        ax.loglog([x["cpu_s"] for x in r], [max(x["trajectory_err_rad"], 1e-16) for x in r], "o-",
+                  label=f"{scheme} (order {det['orders'][scheme]['trajectory_err_rad']:.2f})")
+    for method in ("RK45", "DOP853"):
+        r = [x for x in det["solve_ivp"] if x["method"] == method]
+        ax.loglog([x["cpu_s"] for x in r], [max(x["trajectory_err_rad"], 1e-16) for x in r], "s--",
+                  label=f"solve_ivp {method} (rtol ladder)")
+    ax.set_xlabel("CPU time (s)")
     ax.set_ylabel("max plate-angle error (rad)")
-    ax.set_title(f"work-precision, scene {args.scene}, {args.duration:g} s simulated")
-    ax.legend()
+    ax.set_title(f"deterministic stick-slip, {det['t_end']:g} s ({det['ref_slips']} slips)")
+    ax.legend(fontsize=8)
+    ax = axes[1]
+    for scheme in SCHEMES:
+        r = [x for x in sto["rows"] if x["scheme"] == scheme]
+        ax.loglog([x["cpu_s"] * sto["t_strong"] / sto["t_weak"] for x in r],
+                  [max(x["strong_rel_err"], 1e-16) for x in r], "o-", label=f"{scheme} strong")
+    r = sto["solve_ivp"]
+    ax.loglog([x["cpu_s"] for x in r], [max(x["strong_rel_err"], 1e-16) for x in r], "s--",
+              label="solve_ivp RK45")
+    ax.axhline(max(sto["noise_floor"]["strong_rel_err"], 1e-16), color="gray", lw=0.8, ls=":",
+               label="two converged runs")
+    ax.set_xlabel(f"CPU time for {sto['t_strong']:g} s (s)")
+    ax.set_ylabel(f"error of the first {sto['n_strong']} slip sizes / their mean")
+    ax.set_title("paper scene, one landscape")
+    ax.legend(fontsize=8)
     fig.tight_layout()
-    fig.savefig(out / "work_precision.png", dpi=100)
-    print(f"wrote {out / 'work_precision.png'}")
+    return benchlib.save_figure(fig, report, "work_precision.png", "work-precision")
+
+
+def _recommend(sto: dict) -> tuple[dict | None, str]:
+    """Cheapest (scheme, dt) whose weak errors are within 2x the noise floor (and 5 % absolute)."""
+    floor = sto["noise_floor"]
+    keys = ("rate_per_s_rel_err", "mean_duration_s_rel_err", "mean_size_rad_rel_err", "duration_ks")
+    ok = [r for r in sto["rows"] if all(r[k] <= max(2 * floor[k], 0.05) for k in keys)]
+    if not ok:
+        return None, "no configuration is within the noise floor"
+    best = min(ok, key=lambda r: r["cpu_s"])
+    return best, (f"{best['scheme']} at dt = {best['dt_s']:g} s ({best['cpu_per_sim_s'] * 1e3:.3g} ms of CPU "
+                  "per simulated second)")
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
+    benchlib.add_report_args(ap)
+    ap.add_argument("--weak-duration", type=float, default=2000.0, help="simulated s of the weak-error runs")
+    ap.add_argument("--out", type=Path, default=None, help="also write work_precision.json here")
+    args = ap.parse_args()
+    det = deterministic(args.smoke)
+    sto = stochastic(args.smoke, args.weak_duration)
+    res = {"deterministic": det, "stochastic": sto}
+    for d in (args.report, args.out):
+        if d is not None:
+            d.mkdir(parents=True, exist_ok=True)
+            (d / "work_precision.json").write_text(json.dumps(res, indent=1))
+    fig = _figure(det, sto, args.report)
+    _best, best_text = _recommend(sto)
+    ratios = [x["ratio"] for x in det["solve_ivp"] if math.isfinite(x["ratio"])]
+    sratios = [x["ratio"] for x in sto["solve_ivp"] if math.isfinite(x["ratio"])]
+    o = det["orders"]
+    body = [
+        (f"Deterministic stick-slip: scene `deterministic` (log law, no landscape), {det['t_end']:g} s "
+        f"({det['ref_slips']} slips), output 100 Hz; reference `solve_ivp` DOP853 with the stop event, "
+        f"rtol 1e-12, closed-form sticks ({det['ref_cpu_s']:.2f} s CPU). Errors are the largest over all "
+        "slips (duration, size) and over all samples (plate angle); CPU is the best of 3 runs."),
+        "",
+        benchlib.md_table(["scheme", "dt (s)", "CPU (s)", "duration err (s)", "size err (rad)",
+                           "trajectory err (rad)"],
+                          [[r["scheme"], r["dt_s"], r["cpu_s"], r["duration_err_s"], r["size_err_rad"],
+                            r["trajectory_err_rad"]] for r in det["rows"]]),
+        "",
+        "Measured orders (slope of log error vs log dt, errors below 1e-3 rad): " + "; ".join(
+            f"{s} {o[s]['duration_err_s']:.2f} / {o[s]['size_err_rad']:.2f} / {o[s]['trajectory_err_rad']:.2f}"
+            for s in SCHEMES) + " (duration / size / trajectory).",
+        "",
+        ("What a user would write instead: `solve_ivp` with the same stop event and closed-form sticks, over "
+        "a ladder of rtol (atol = 1e-3 rtol). `ours` is the cheapest of our runs above with a trajectory "
+        "error at most solve_ivp's:"),
+        "",
+        benchlib.md_table(["method", "rtol", "CPU (s)", "trajectory err (rad)", "ours CPU (s)", "speed ratio"],
+                          [[r["method"], r["rtol"], r["cpu_s"], r["trajectory_err_rad"], r["ours_cpu_s"],
+                            r["ratio"]] for r in det["solve_ivp"]]),
+        "",
+        f"Speed ratio at equal accuracy: median {np.median(ratios):.3g}x, range {min(ratios):.3g}-"
+        f"{max(ratios):.3g}x." if ratios else "Speed ratio: not resolved (no comparable point).",
+        "",
+        (f"Stochastic `paper` scene, one landscape (seed {SEED}), output 10 Hz. Strong error: the largest "
+        f"error of the first {sto['n_strong']} slip sizes, relative to their mean size, in "
+        f"{sto['t_strong']:g} s against rk4 at "
+        f"{sto['dt_ref']:g} s on the same landscape (after a few slips the runs part ways: a near-stop of the "
+        "plate on the rough landscape is decided differently, so later slips are not comparable one by one). "
+        f"Weak errors over {sto['t_weak']:g} s ({sto['ref_slips']} slips in the finest run): relative errors "
+        "of the event rate, mean slip duration and size, the Kolmogorov-Smirnov distance of the duration "
+        "distributions, and the error of <phi'>/omega_D; slips are the exact intervals of v > 0 (threshold 0). "
+        "The noise floor is the same comparison between two converged runs (rk4 at the reference dt and "
+        "0.1 % below it): differences below it are not resolved."),
+        "",
+        benchlib.md_table(["scheme", "dt (s)", "CPU per sim. s (ms)", "strong rel err", "rate err", "mean dur err",
+                           "mean size err", "KS durations", "<v>/omega err"],
+                          [["noise floor", sto["dt_ref"], sto["ref_cpu_s"] / sto["t_weak"] * 1e3,
+                            sto["noise_floor"]["strong_rel_err"], sto["noise_floor"]["rate_per_s_rel_err"],
+                            sto["noise_floor"]["mean_duration_s_rel_err"], sto["noise_floor"]["mean_size_rad_rel_err"],
+                            sto["noise_floor"]["duration_ks"], sto["noise_floor"]["mean_velocity_err"]]]
+                          + [[r["scheme"], r["dt_s"], r["cpu_per_sim_s"] * 1e3, r["strong_rel_err"],
+                              r["rate_per_s_rel_err"], r["mean_duration_s_rel_err"], r["mean_size_rad_rel_err"],
+                              r["duration_ks"], r["mean_velocity_err"]] for r in sto["rows"]]),
+        "",
+        "Measured strong orders (first slip sizes): " + ", ".join(
+            f"{s} {v:.2f}" for s, v in sto["strong_orders"].items()) + ".",
+        "",
+        (f"solve_ivp RK45 with the landscape as a Python callable (`Landscape`), {sto['t_strong']:g} s, "
+        "at equal strong error:"),
+        "",
+        benchlib.md_table(["rtol", "CPU (s)", "strong rel err", "slips", "ours CPU (s)", "speed ratio"],
+                          [[r["rtol"], r["cpu_s"], r["strong_rel_err"], r["slips"], r["ours_cpu_s"], r["ratio"]]
+                           for r in sto["solve_ivp"]]),
+        "",
+        (f"Speed ratio at equal strong error: {', '.join(f'{x:.3g}x' for x in sratios)}." if sratios
+         else "Speed ratio on the stochastic scene: not resolved (solve_ivp never reached our coarsest error)."),
+        "",
+        f"Cheapest configuration whose weak errors are all within twice the noise floor (or 5 %): {best_text}.",
+        "",
+        fig,
+    ]
+    targets = []
+    if ratios:
+        med = float(np.median(ratios))
+        targets.append(benchlib.Target(11, 0, "solve_ivp with events at equal accuracy (deterministic)", ">= 100x",
+                                       f"{med:.3g}x (median; {min(ratios):.3g}-{max(ratios):.3g}x)",
+                                       None if args.smoke else med >= 100,
+                                       "the report's speed-ratio item, not a numbered target"))
+    benchlib.write_section(args.report, __file__, "What accuracy costs: work-precision and solve_ivp",
+                           "\n".join(body), targets=targets)
     return 0
 
 

@@ -2,8 +2,8 @@
 # Units: rad/s, s of simulated time.
 /**:
   ros__parameters:
-    profile: constant          # constant | steps | ramps
-    speed: 0.005               # rad/s, live: ros2 param set /motor speed 0.01
+    profile: scene             # scene (the latched scene's drive section) | constant | steps | ramps
+    speed: 0.005               # rad/s (profile scene: set to the scene's drive.omega); live: ros2 param set /motor speed 0.01
     times: [0.0]               # s, breakpoints (steps, ramps)
     speeds: [0.005]            # rad/s at the breakpoints
     ramp_step: 0.1             # s between commands along a ramp

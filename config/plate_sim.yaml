@@ -1,4 +1,4 @@
-# Parameters of the `plate_sim` node (the simulated apparatus; owns /clock).
+# Parameters of the `plate_sim` node (the simulated apparatus; owns the cell's /clock).
 /**:
   ros__parameters:
     scene: paper               # shipped scene name or path of a scene YAML
@@ -13,3 +13,6 @@
     max_lead: 0.8              # s: lead over the slowest paced node (flow control; capped at 0.9 * 1000 / rate; < motor command_latency)
     pace_on: [motor, encoder, torque_estimator, statistics, recorder]
     settle: 1.0                # s of wall time the graph must be idle before exiting at duration
+    startup_wait: 5.0          # s of wall time: no paced node on the ROS graph by then = run alone in real time
+    peer_timeout: 5.0          # s of wall time without a progress report = the peer is lost
+    on_peer_loss: stop         # stop (end the run cleanly, exit code 3) | wait (hold until it reports again)

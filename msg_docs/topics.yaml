@@ -3,6 +3,14 @@
 # QoS, nominal rate, producer(s) and consumer(s). test/test_topic_contract.py
 # fails when the code and this file disagree.
 #
+# Names: relative names (encoder/joint_states) are resolved under the node's
+# namespace, so `--ros-args -r __ns:=/cell2` moves a whole cell
+# (/cell2/encoder/joint_states); without a namespace they are the absolute
+# names bags have always carried (/encoder/joint_states). /clock and
+# /diagnostics are global; a cell under a namespace remaps /clock to
+# <namespace>/clock (shear-cell bringup --namespace and the launch file's
+# namespace:= do it), so each simulated cell keeps its own time.
+#
 # QoS profiles used below:
 #   reliable_deep:  RELIABLE, VOLATILE, KEEP_LAST depth 1000
 #   latched:        RELIABLE, TRANSIENT_LOCAL, KEEP_LAST depth 1
@@ -33,19 +41,19 @@ topics:
     consumers: [motor, encoder, torque_estimator, statistics, recorder]
     frame: null
     fields:
-      clock: "simulated time (s, ns resolution); all nodes run with use_sim_time"
+      clock: "simulated time of the cell (s, ns resolution); every node of the cell but plate_sim runs with use_sim_time; under a namespace the cell's nodes remap /clock to <namespace>/clock"
 
-  /shear_cell/scene:
+  shear_cell/scene:
     type: std_msgs/msg/String
     qos: latched
     rate: "once (latched)"
     producers: [plate_sim, simulate]
-    consumers: [recorder, encoder, torque_estimator, statistics]
+    consumers: [recorder, motor, encoder, torque_estimator, statistics]
     frame: null
     fields:
       data: "YAML of the fully resolved scene (every parameter, SI units) plus the seed; documents how a bag was made"
 
-  /motor/command:
+  motor/command:
     type: geometry_msgs/msg/TwistStamped
     qos: reliable_deep
     rate: "on change (and 1 Hz keep-alive)"
@@ -56,7 +64,7 @@ topics:
       header.stamp: "simulated time from which the command applies (zero-order hold) (s); the motor stamps it command_latency ahead of its clock so plate_sim (whose lead is bounded, see /shear_cell/progress) applies it exactly there"
       twist.angular.z: "commanded motor angular velocity omega_D (rad/s), positive = drive direction"
 
-  /ground_truth/joint_states:
+  ground_truth/joint_states:
     type: sensor_msgs/msg/JointState
     qos: reliable_deep
     rate: "scene output.rate (default 1000 Hz of simulated time)"
@@ -70,7 +78,7 @@ topics:
       velocity: "[omega_D (rad/s), omega_D - phi' (rad/s), phi' plate velocity (rad/s)]"
       effort: "[kappa*stretch spring torque on the motor (N m), same on the plate (N m), tau = tau_d + tau_s granular reaction torque (N m)]"
 
-  /ground_truth/friction:
+  ground_truth/friction:
     type: sensor_msgs/msg/JointState
     qos: reliable_deep
     rate: "scene output.rate (default 1000 Hz of simulated time)"
@@ -82,7 +90,7 @@ topics:
       name: "[tau_d, tau_s]"
       effort: "[tau_d(phi') deterministic friction torque (N m), tau_s(phi) stochastic torque (N m)]"
 
-  /encoder/joint_states:
+  encoder/joint_states:
     type: sensor_msgs/msg/JointState
     qos: reliable_deep
     rate: "encoder.rate (default 1000 Hz)"
@@ -91,10 +99,10 @@ topics:
     frame: null
     fields:
       header.stamp: "sample time (s), including timing jitter when enabled"
-      name: "[motor, plate]"
-      position: "[theta_D, phi] quantized to encoder.resolution (rad, default 3e-5)"
+      name: "the encoder's joint_names (default [motor, plate]); consumers find their joints by name (their joint_names), in any order, among other joints"
+      position: "[theta_D, phi] quantized to encoder.resolution (rad, default 3e-5), in the order of name"
 
-  /torque/estimate:
+  torque/estimate:
     type: geometry_msgs/msg/WrenchStamped
     qos: reliable_deep
     rate: "encoder.rate (one per encoder sample, delayed by half the smoothing window; the last half window is sent, by the offline edge fit, when the node is stopped)"
@@ -105,7 +113,7 @@ topics:
       header.stamp: "sample time the estimate refers to (s)"
       wrench.torque.z: "tau = kappa (theta_D - phi) - I phi'' reaction torque of the granular medium (N m)"
 
-  /torque/plate_velocity:
+  torque/plate_velocity:
     type: geometry_msgs/msg/TwistStamped
     qos: reliable_deep
     rate: "encoder.rate (same stamps as /torque/estimate)"
@@ -118,7 +126,7 @@ topics:
       twist.angular.x: "smoothed plate angle phi (rad)"
       twist.angular.y: "smoothed plate angular acceleration phi'' (rad/s^2)"
 
-  /torque/angle_grid:
+  torque/angle_grid:
     type: geometry_msgs/msg/WrenchStamped
     qos: reliable_deep
     rate: "one per grid.step of plate angle (default 1 mrad)"
@@ -130,7 +138,7 @@ topics:
       wrench.force.x: "grid angle phi_i (rad)"
       wrench.torque.z: "tau(phi_i) linearly interpolated between samples (N m)"
 
-  /statistics/torque_pdf:
+  statistics/torque_pdf:
     type: std_msgs/msg/Float64MultiArray
     qos: reliable_deep
     rate: "statistics.publish_period (default 1 s)"
@@ -141,7 +149,7 @@ topics:
       layout.dim: "[{label: edges, size: n+1}, {label: density, size: n}, {label: summary, size: 5}]"
       data: "bin edges (N m), then probability density (1/(N m)) integrating to 1, then [count, mean (N m), std (N m), skewness, gamma_shape]"
 
-  /statistics/slip_event:
+  statistics/slip_event:
     type: std_msgs/msg/Float64MultiArray
     qos: reliable_deep
     rate: "one per completed slip event"
@@ -152,7 +160,7 @@ topics:
       layout.dim: "[{label: event, size: 5}]"
       data: "[t_start (s), duration (s), size = angular extension (rad), torque_drop (N m), peak_velocity (rad/s)]"
 
-  /statistics/duration_pdf:
+  statistics/duration_pdf:
     type: std_msgs/msg/Float64MultiArray
     qos: reliable_deep
     rate: "one per completed slip event"
@@ -163,16 +171,16 @@ topics:
       layout.dim: "[{label: edges, size: n+1}, {label: density, size: n}]"
       data: "log-spaced bin edges of slip duration (s), then probability density (1/s) integrating to 1 over the rolling window of events"
 
-  /shear_cell/progress:
+  shear_cell/progress:
     type: std_msgs/msg/Header
     qos: latched
-    rate: "at most 1 / progress_period (default 50 Hz) of wall time per node, when it changes"
+    rate: "at most 1 / progress_period (default 100 Hz) of wall time per node, when it changes, and at least every 0.5 s (heartbeat)"
     producers: [motor, encoder, torque_estimator, statistics, recorder]
     consumers: [plate_sim, recorder]
     frame: null
     fields:
-      frame_id: "name of the reporting node"
-      stamp: "simulated time (s) up to which the node has processed all its input (motor: its clock); -1 s = ready (every endpoint matched), nothing processed yet. plate_sim never runs more than max_lead ahead of the slowest node (flow control: no queue overflows at any real_time_factor)"
+      frame_id: "fully qualified name of the reporting node (e.g. /cell2/encoder)"
+      stamp: "simulated time (s) up to which the node has processed all its input (motor: its clock); -1 s = ready (every endpoint matched), nothing processed yet. plate_sim never runs more than max_lead ahead of the slowest node (flow control: no queue overflows at any real_time_factor); a node silent for plate_sim's peer_timeout is lost (supervision)"
 
   /diagnostics:
     type: diagnostic_msgs/msg/DiagnosticArray
@@ -182,4 +190,4 @@ topics:
     consumers: [recorder]
     frame: null
     fields:
-      status: "one DiagnosticStatus per node: level, name = node name, values = rates (Hz), message counts, drops, last error"
+      status: "one DiagnosticStatus per node: level, name = fully qualified node name, values = rates (Hz), message counts, drops, unusable input per reason, last error; plate_sim adds one status per lost peer (name = the peer's, level STALE while it is still listed on the ROS graph, ERROR once gone)"

@@ -28,8 +28,11 @@ if [ "$(cat "$stamp" 2>/dev/null)" != "$want" ]; then
 fi
 
 # colcon build into install/ (ament_python: lib/shear_cell/<exe>, share/...).
+# (only files that exist: a tracked file deleted in the work tree must not stop the build)
 src_hash=$( (git ls-files -co --exclude-standard 2>/dev/null || find . -type f) \
-  | grep -v -E '^(\.venv|build|install|log)/' | sort | xargs sha256sum 2>/dev/null | sha256sum | cut -d' ' -f1)
+  | grep -v -E '^(\.venv|build|install|log)/' | sort \
+  | while IFS= read -r f; do [ -f "$f" ] && printf '%s\n' "$f"; done \
+  | xargs -d '\n' sha256sum | sha256sum | cut -d' ' -f1)
 if [ "$(cat install/.shear_cell_src 2>/dev/null)" != "$src_hash" ]; then
   echo "[bootstrap] colcon build"
   (
@@ -37,5 +40,12 @@ if [ "$(cat install/.shear_cell_src 2>/dev/null)" != "$src_hash" ]; then
     colcon --log-base log build --base-paths "$root" --build-base build \
         --install-base install --event-handlers console_direct- >/dev/null
   )
+  # modules removed from the source must not linger in the install tree (colcon only adds files)
+  for site in install/shear_cell/lib/python3*/site-packages/shear_cell build/shear_cell/build/lib/shear_cell; do
+    [ -d "$site" ] || continue
+    (cd "$site" && find . -name '*.py' -print) | while IFS= read -r f; do
+      [ -f "shear_cell/$f" ] || rm -f "$site/$f"
+    done
+  done
   echo "$src_hash" > install/.shear_cell_src
 fi

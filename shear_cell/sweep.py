@@ -40,7 +40,12 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from shear_cell.analysis.options import AnalysisOptions, options_from_mapping, parse_option_items
+from shear_cell.analysis.pipeline import analyze_bag
 from shear_cell.errors import ParameterError
+from shear_cell.offline import simulate_encoder, simulate_to_bag
+from shear_cell.scenes import load_scene
+from shear_cell.seeds import check_seed
 
 #: Analysis options every sweep starts from (the caller's items come after and win).
 SWEEP_ANALYSIS_DEFAULTS: tuple[str, ...] = ("velocity_threshold=0.01",)
@@ -107,7 +112,8 @@ class SweepResult:
     key : str
         The swept parameter.
     rows : list of dict
-        One row per point: ``key``, ``value``, ``seed`` and :data:`SWEEP_KEYS`.
+        One row per point: ``key``, ``value``, ``seed``, :data:`SWEEP_KEYS` (NaN where not
+        resolved) and ``validity.<key>.code`` (see :func:`row_from_results`).
     fits : dict
         For each fitted quantity, ``{"exponent", "exponent_err", "prefactor"}``
         of ``quantity = prefactor * value ** exponent`` (least squares in
@@ -130,17 +136,18 @@ class _DaskExecutor:
     """Runs points on a Dask distributed cluster at ``address``."""
 
     def __init__(self, address: str) -> None:
-        from distributed import Client  # optional at import time
+        # distributed is optional (only dask:// sweeps need it) and untyped
+        from distributed import Client  # noqa: PLC0415
 
-        self._client = Client(address)
+        self._client = Client(address)  # type: ignore[no-untyped-call]
 
     def map(self, fn: Callable[[SweepPoint], dict[str, Any]],
             items: Sequence[SweepPoint]) -> Iterator[dict[str, Any]]:
         futures = self._client.map(fn, list(items), pure=False)
-        return iter(self._client.gather(futures))
+        return iter(self._client.gather(futures))  # type: ignore[no-untyped-call]
 
     def close(self) -> None:
-        self._client.close()
+        self._client.close()  # type: ignore[no-untyped-call]
 
 
 @contextmanager
@@ -166,7 +173,7 @@ def open_executor(spec: str, *, workers: int | None = None) -> Iterator[Executor
             raise ParameterError("--workers", n, "an integer >= 1")
         with ProcessPoolExecutor(max_workers=n) as pool:
             yield pool
-    elif spec.startswith("dask://") or spec.startswith("tcp://"):
+    elif spec.startswith(("dask://", "tcp://")):
         address = "tcp://" + spec.split("://", 1)[1]
         ex = _DaskExecutor(address)
         try:
@@ -198,7 +205,7 @@ def parse_vary(text: str) -> tuple[str, list[float]]:
     return key, vals
 
 
-def analysis_options(overrides: Sequence[str]) -> Any:
+def analysis_options(overrides: Sequence[str]) -> AnalysisOptions:
     """AnalysisOptions from ``option=value`` strings (values parsed as YAML scalars).
 
     Raises
@@ -206,8 +213,6 @@ def analysis_options(overrides: Sequence[str]) -> Any:
     ParameterError
         Malformed item or an option the analysis rejects.
     """
-    from shear_cell.analysis.options import options_from_mapping, parse_option_items
-
     return options_from_mapping(parse_option_items(tuple(overrides), flag="--analysis-set"))
 
 
@@ -225,15 +230,14 @@ def build_points(scene: str, key: str, values: Sequence[float], seeds: Sequence[
         Non-positive duration, no seeds, or a value the scene rejects
         (each point's scene is loaded and validated here).
     """
-    from shear_cell.scenes import load_scene
-
     if not duration > 0:
         raise ParameterError("--duration", duration, "a simulated time > 0 s")
     if not seeds:
         raise ParameterError("--seeds", list(seeds), "at least one integer seed")
+    seeds = [check_seed(s, "--seeds") for s in seeds]
     analysis = (*SWEEP_ANALYSIS_DEFAULTS, *analysis)
     analysis_options(analysis)  # fail before any work
-    points = []
+    points: list[SweepPoint] = []
     for value in values:
         ovr = (*overrides, f"{key}={value!r}")
         load_scene(scene, ovr)  # fail before any work
@@ -247,21 +251,28 @@ def run_point(point: SweepPoint) -> dict[str, Any]:
 
     Module-level so process pools and Dask workers can pickle it.
     """
-    from shear_cell.analysis.pipeline import analyze_bag
-    from shear_cell.offline import simulate_to_bag
-    from shear_cell.scenes import load_scene
-
     scene = load_scene(point.scene, point.overrides)
     work = Path(tempfile.mkdtemp(prefix="shear_cell_sweep_"))
     try:
         bag = work / "bag"
         simulate_to_bag(scene, point.seed, point.duration, bag, progress=False)
-        flat = analyze_bag(bag, options=analysis_options(point.analysis)).to_flat()
+        flat = analyze_bag(bag, options=analysis_options(point.analysis), simulate=simulate_encoder).to_flat()
     finally:
         shutil.rmtree(work, ignore_errors=True)
+    return row_from_results(point, flat)
+
+
+def row_from_results(point: SweepPoint, flat: dict[str, Any]) -> dict[str, Any]:
+    """The sweep row of one point: ``key``, ``value``, ``seed``, the :data:`SWEEP_KEYS` (NaN where not
+    resolved) and, for each, ``validity.<key>.code``: why it is not resolved ("" when it is; the codes
+    of :mod:`shear_cell.analysis.results`)."""
     row: dict[str, Any] = {"key": point.key, "value": point.value, "seed": point.seed}
     for k in SWEEP_KEYS:
-        row[k] = flat.get(k, math.nan)
+        v = flat.get(k)
+        row[k] = math.nan if v is None else v
+        rec = flat.get(f"validity.{k}")
+        row[f"validity.{k}.code"] = (rec.get("code") or "") if isinstance(rec, dict) and not rec.get("resolved") \
+            else ""
     return row
 
 
@@ -323,13 +334,16 @@ def run_sweep(points: Sequence[SweepPoint], executor: Executor,
 
 
 def write_sweep(result: SweepResult, out: str | Path) -> dict[str, Path]:
-    """Write ``sweep.csv``, ``sweep.json`` and ``sweep.png`` under ``out``.
+    """Write ``sweep.csv`` and ``sweep.json`` under ``out``.
 
-    Returns the paths written, by kind.
+    Returns the paths written, by kind. The figure is drawn by
+    :func:`shear_cell.analysis.sweep_plot.plot_sweep` from ``result.rows`` and
+    ``result.fits`` (the command line calls both; this module imports no
+    plotting).
     """
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    cols = ["key", "value", "seed", *SWEEP_KEYS]
+    cols = ["key", "value", "seed", *SWEEP_KEYS, *(f"validity.{k}.code" for k in SWEEP_KEYS)]
     csv = out / "sweep.csv"
     with csv.open("w") as fh:
         fh.write(",".join(cols) + "\n")
@@ -348,8 +362,4 @@ def write_sweep(result: SweepResult, out: str | Path) -> dict[str, Path]:
 
     js.write_text(json.dumps(clean({"key": result.key, "rows": result.rows, "fits": result.fits}),
                              indent=2))
-    paths = {"csv": csv, "json": js}
-    from shear_cell.analysis.sweep_plot import plot_sweep  # matplotlib only here
-
-    paths["png"] = plot_sweep(result, out / "sweep.png")
-    return paths
+    return {"csv": csv, "json": js}

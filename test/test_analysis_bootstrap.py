@@ -14,6 +14,7 @@ import pytest
 from shear_cell.analysis.bootstrap import CORRECTED, BootstrapCorrector, bootstrap_seed, correct, fitted_scene
 from shear_cell.analysis.friction_fit import LikelihoodFit
 from shear_cell.errors import AnalysisError, ParameterError
+from shear_cell.offline import simulate_encoder
 from shear_cell.scenes import load_scene
 
 TRUE = {"tau0": 0.2, "gamma": 0.5, "omega0": 0.01, "D": 4e-4, "a": 2.0}
@@ -82,12 +83,12 @@ def test_corrector_simulates_the_fitted_scene_and_fits_its_ground_truth() -> Non
     factor x the duration, its own seed); the analysis callback gets exactly those samples, and the
     ground-truth fit of the same record recovers the fitted parameters (no encoder in between)."""
     scene = load_scene("recovery", ["integrator.dt=0.001"])
-    corr = BootstrapCorrector(scene, seed=11, factor=1.5)
+    corr = BootstrapCorrector(scene, seed=11, factor=1.5, simulate=simulate_encoder)
     seen = {}
     hat = {"tau0": 0.2, "gamma": 0.5, "omega0": 0.01, "D": 4e-4, "a": 2.0}
 
     def analyse(chunks):
-        t, th, ph = (np.concatenate(c) for c in zip(*chunks))
+        t, th, ph = (np.concatenate(c) for c in zip(*chunks, strict=True))
         seen.update(t=t, phi=ph, theta=th)
         span = ph[-1] - ph[0]
         return replace(_fit({k: v * 1.1 for k, v in hat.items()}), angle_span=span)
@@ -109,7 +110,7 @@ def test_corrector_simulates_the_fitted_scene_and_fits_its_ground_truth() -> Non
     assert bc.bias["gamma"] == pytest.approx(0.55 / bc.bootstrap_truth["gamma"] - 1)
     assert bc.corrected["gamma"] == pytest.approx(0.5 * bc.bootstrap_truth["gamma"] / 0.55)
     with pytest.raises(ParameterError, match="bootstrap_factor"):
-        BootstrapCorrector(scene, 1, factor=0.5)
+        BootstrapCorrector(scene, 1, factor=0.5, simulate=simulate_encoder)
 
 
 def test_correction_refuses_a_degenerate_bootstrap_fit() -> None:
@@ -129,7 +130,7 @@ def test_iterated_correction_re_evaluates_the_bias_at_the_corrected_values() -> 
     gamma (factor 1 + (gamma - 0.4)), the fixed point arithmetic is known: 0.5 -> 0.5/1.1 -> 0.5/(1 + 0.5/1.1 - 0.4)."""
     scene = load_scene("recovery")
     hat = {"tau0": 0.2, "gamma": 0.5, "omega0": 0.01, "D": 4e-4, "a": 2.0}
-    corr = BootstrapCorrector(scene, seed=3, iterations=2)
+    corr = BootstrapCorrector(scene, seed=3, iterations=2, simulate=simulate_encoder)
     simulated = []
 
     def paired(values, fit_, duration, analyse):        # stands in for simulate + the two fits
@@ -143,4 +144,4 @@ def test_iterated_correction_re_evaluates_the_bias_at_the_corrected_values() -> 
     assert bc.corrected["gamma"] == pytest.approx(0.5 / (1 + 0.5 / 1.1 - 0.4))
     assert bc.corrected["D"] == pytest.approx(4e-4)
     with pytest.raises(ParameterError, match="bootstrap_iterations"):
-        BootstrapCorrector(scene, 1, iterations=0)
+        BootstrapCorrector(scene, 1, iterations=0, simulate=simulate_encoder)

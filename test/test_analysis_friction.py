@@ -102,7 +102,8 @@ def test_likelihood_jacobian_term() -> None:
     n, h, inertia, thr = 200, 2e-4, 0.05, 3e-3
     v = rng.uniform(0.0, 0.03, n)
     tau = log_friction(v, TAU0, GAMMA, OMEGA0) + 1e-3 * rng.standard_normal(n)
-    kw = dict(step=h, velocity_threshold=thr, tau0=TAU0, gamma=GAMMA, omega0=OMEGA0, D=4e-4, a=2.0, R=1e-8)
+    kw = {"step": h, "velocity_threshold": thr, "tau0": TAU0, "gamma": GAMMA, "omega0": OMEGA0, "D": 4e-4, "a": 2.0,
+          "R": 1e-8}
     vp = v[:-1][v[:-1] > thr]
     jac = np.sum(np.log1p(GAMMA * (vp - OMEGA0) / (vp + OMEGA0) * h / (2 * inertia * vp)))
     with_j = likelihood_nll(tau, v, inertia=inertia, **kw)
@@ -124,7 +125,7 @@ def test_likelihood_recovers_all_parameters_when_velocity_is_exogenous() -> None
     v = np.resize(cycle, n) * rng.uniform(0.7, 1.1, n // cycle.size + 1).repeat(cycle.size)[:n]
     tau = log_friction(v, TAU0, GAMMA, OMEGA0) + _ou(n, h, D, a, rng) + noise * rng.standard_normal(n)
     fit = fit_friction_likelihood(tau, v, step=h, inertia=0.0, velocity_threshold=1e-3)
-    truth = dict(tau0=TAU0, gamma=GAMMA, omega0=OMEGA0, D=D, a=a, noise_std=noise)
+    truth = {"tau0": TAU0, "gamma": GAMMA, "omega0": OMEGA0, "D": D, "a": a, "noise_std": noise}
     for name, true in truth.items():
         est, err = getattr(fit, name), fit.errors[name]
         assert np.isfinite(err) and err > 0, name

@@ -31,7 +31,7 @@ def test_phi_c_from_autocorrelation(ou: np.ndarray) -> None:
     assert fit.amplitude == pytest.approx(1.0, abs=0.03)
 
 
-def test_D_and_a_from_spectrum(ou: np.ndarray) -> None:
+def test_d_and_a_from_spectrum(ou: np.ndarray) -> None:
     spec = angle_spectrum(ou, step=H, nperseg=1 << 15)
     # the Welch estimate follows the convention S(k) = 2D/(a^2+k^2), var = D/a
     low = spec.S[0] * spec.k[0]          # the band 0 <= k < k[0] (k = 0 is not returned)

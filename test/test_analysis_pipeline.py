@@ -10,7 +10,6 @@ from scipy.signal import lfilter
 from shear_cell.analysis.friction_fit import log_friction
 from shear_cell.analysis.options import AnalysisOptions, options_from_mapping
 from shear_cell.analysis.pipeline import analyze_arrays, write_results_json
-from shear_cell.statistics.threshold import velocity_noise_floor
 from shear_cell.errors import ParameterError
 from shear_cell.statistics import detect_slip_events
 
@@ -69,7 +68,6 @@ def run():
 def test_events_match_the_true_velocity(run) -> None:
     t, _, phi, v, tau, res = run
     thr = res.velocity_threshold
-    assert thr == pytest.approx(velocity_noise_floor(Q, RATE, 51, 3))
     truth = detect_slip_events(t, phi, v, tau, velocity_threshold=thr, release_threshold=thr / 2)
     assert len(res.events) == len(truth) == 120
     # start/end are threshold crossings of a smoothed velocity: within a few ms of the truth
@@ -83,6 +81,22 @@ def test_friction_law_recovered(run) -> None:
     assert fr.tau0 == pytest.approx(TAU0, rel=0.01)
     assert fr.gamma == pytest.approx(GAMMA, rel=0.05)
     assert fr.omega0 == pytest.approx(OMEGA0, rel=0.1)
+
+
+def test_default_threshold_ignores_a_creeping_quantized_plate() -> None:
+    """A plate that creeps one encoder tick at a time (true velocity 3e-5 rad/s, far below any slip) is no slip
+    at the default threshold (the encoder's noise floor); a third of that floor counts the tick steps as
+    spurious slips. Independent of how the floor is computed: only the physics of a creeping plate."""
+    n = 60_000                                     # 60 s at 1 kHz, one tick per second
+    t = np.arange(n) / RATE
+    phi = Q * np.floor(t)                          # quantized creep: a step of one tick every second
+    theta_d = phi + 0.2 / KAPPA                    # the spring holds the plate's static friction
+    default = analyze_arrays(t, theta_d, phi, kappa=KAPPA, inertia=INERTIA, rate=RATE, resolution=Q)
+    assert len(default.events) == 0
+    third = AnalysisOptions(velocity_threshold=default.velocity_threshold / 3)
+    low = analyze_arrays(t, theta_d, phi, kappa=KAPPA, inertia=INERTIA, rate=RATE, options=third)
+    assert len(low.events) >= 50                   # ~one spurious "slip" per tick step
+    assert np.all(low.events.size < 2 * Q)          # each no larger than a tick or two
 
 
 def test_velocity_and_torque_summaries(run) -> None:
@@ -129,13 +143,13 @@ def test_chunking_does_not_change_results() -> None:
 
 
 def test_options_validation() -> None:
-    with pytest.raises(ParameterError, match="analysis.window"):
+    with pytest.raises(ParameterError, match=r"analysis\.window"):
         AnalysisOptions(window=20)
-    with pytest.raises(ParameterError, match="analysis.bogus"):
+    with pytest.raises(ParameterError, match=r"analysis\.bogus"):
         options_from_mapping({"bogus": 1})
     assert options_from_mapping({"M": [1, 4]}).M == (1, 4)
-    with pytest.raises(ParameterError, match="analysis.velocity_threshold"):
-        t = np.arange(100) / RATE
+    t = np.arange(100) / RATE
+    with pytest.raises(ParameterError, match=r"analysis\.velocity_threshold"):
         analyze_arrays(t, t, t, kappa=1.0, inertia=0.0, rate=RATE)     # no threshold, no resolution
 
 
@@ -144,7 +158,7 @@ def test_torque_only_bag(tmp_path) -> None:
     from scipy import stats
 
     from shear_cell.analysis.pipeline import analyze_bag
-    from shear_cell.recording import messages as M
+    from shear_cell.recording import messages as M  # noqa: N812 (the recording modules' own alias)
     from shear_cell.recording.writer import BagWriter
     from shear_cell.statistics import gamma_shape_from_log_ratio
 
@@ -154,7 +168,7 @@ def test_torque_only_bag(tmp_path) -> None:
     path = tmp_path / "bag"
     with BagWriter(path, "mcap", metadata={}) as bag:
         bag.add_topic("/lab/torque", M.WRENCH_STAMPED, "reliable_deep")
-        for t, cdr in zip(t_ns, M.wrench_stamped_cdr(t_ns, "plate", torque_z=tau)):
+        for t, cdr in zip(t_ns, M.wrench_stamped_cdr(t_ns, "plate", torque_z=tau), strict=True):
             bag.write_raw("/lab/torque", int(t), cdr)
     res = analyze_bag(path, torque_topic="/lab/torque", options=AnalysisOptions(chunk_size=700))
     rt = res.recorded_torque
@@ -170,14 +184,102 @@ def test_torque_only_bag(tmp_path) -> None:
     assert write_report(res, tmp_path / "out").is_file()
 
 
-def test_config_file_equals_the_defaults() -> None:
-    """config/analysis.yaml documents exactly the defaults of AnalysisOptions."""
+def test_config_file_is_generated_from_the_option_fields() -> None:
+    """config/analysis.yaml is the text generated from the option fields (one source of the option docs), and
+    parses back to exactly the defaults."""
     from pathlib import Path
 
     import yaml
 
-    data = yaml.safe_load((Path(__file__).resolve().parents[1] / "config" / "analysis.yaml").read_text())
-    from dataclasses import fields
+    from shear_cell.analysis.options import options_yaml
 
-    assert set(data) == {f.name for f in fields(AnalysisOptions)}  # every option, no stale key
-    assert options_from_mapping(data) == AnalysisOptions()
+    text = (Path(__file__).resolve().parents[1] / "config" / "analysis.yaml").read_text()
+    assert text == options_yaml(), "regenerate: python -m shear_cell.analysis.options > config/analysis.yaml"
+    assert options_from_mapping(yaml.safe_load(text)) == AnalysisOptions()
+
+
+def _bag_without_scene(path, names, t_ns, position, msgtype=None):
+    """A bag with one encoder topic and no scene (as a lab would record it)."""
+    from shear_cell.recording import messages as M  # noqa: N812 (the recording modules' own alias)
+    from shear_cell.recording.writer import BagWriter
+
+    with BagWriter(path, "mcap", metadata={}) as bag:
+        if msgtype == M.WRENCH_STAMPED:
+            bag.add_topic("/encoder/joint_states", M.WRENCH_STAMPED, "reliable_deep")
+            for t, cdr in zip(t_ns, M.wrench_stamped_cdr(t_ns, "plate", torque_z=position[:, 0]), strict=True):
+                bag.write_raw("/encoder/joint_states", int(t), cdr)
+            return path
+        bag.add_topic("/encoder/joint_states", M.JOINT_STATE, "reliable_deep")
+        for t, cdr in zip(t_ns, M.joint_state_cdr(t_ns, names, position=position), strict=True):
+            bag.write_raw("/encoder/joint_states", int(t), cdr)
+    return path
+
+
+@pytest.fixture(scope="module")
+def lab_bags(tmp_path_factory):
+    """Bags without a scene: good, a 1-joint JointState, a torque topic where the encoder is documented,
+    duplicated messages (every stamp twice)."""
+    from shear_cell.recording import messages as M  # noqa: N812 (the recording modules' own alias)
+
+    root = tmp_path_factory.mktemp("lab")
+    t, theta_d, phi, _, _ = _synthetic(seed=3, n_ev=4)
+    t_ns = np.round(t * 1e9).astype(np.int64)
+    pos = np.column_stack([theta_d, phi])
+    return {"good": _bag_without_scene(root / "good", ("motor", "plate"), t_ns, pos),
+            "one": _bag_without_scene(root / "one", ("plate",), t_ns, pos[:, 1:]),
+            "wrench": _bag_without_scene(root / "wrench", (), t_ns, pos, msgtype=M.WRENCH_STAMPED),
+            "dup": _bag_without_scene(root / "dup", ("motor", "plate"), np.repeat(t_ns[:3000], 2),
+                                      np.repeat(pos[:3000], 2, axis=0))}
+
+
+def test_bag_without_scene_asks_for_every_missing_value_at_once(lab_bags) -> None:
+    from shear_cell.analysis.pipeline import analyze_bag
+
+    with pytest.raises(ParameterError) as err:
+        analyze_bag(lab_bags["good"])
+    msg = str(err.value)
+    for item in ("--set kappa=", "--set inertia=", "--set resolution="):
+        assert item in msg, msg
+    res = analyze_bag(lab_bags["good"], options=AnalysisOptions(kappa=KAPPA, inertia=INERTIA, resolution=Q))
+    assert len(res.events) == 4
+
+
+def test_unknown_joint_names_are_an_error_naming_the_joints_found(lab_bags) -> None:
+    from shear_cell.analysis.pipeline import analyze_bag
+
+    opts = AnalysisOptions(kappa=KAPPA, inertia=INERTIA, resolution=Q)
+    with pytest.raises(ParameterError, match=r"analysis\.joints.*motor, plate"):
+        analyze_bag(lab_bags["good"], options=opts, joints=("motor", "plat"))
+    with pytest.raises(ParameterError, match=r"1 joint"):
+        analyze_bag(lab_bags["one"], options=opts, joints=("motor", "plate"))
+
+
+def test_wrong_message_type_and_duplicated_messages_are_clear_errors(lab_bags) -> None:
+    from shear_cell.analysis.pipeline import analyze_bag
+
+    opts = AnalysisOptions(kappa=KAPPA, inertia=INERTIA, resolution=Q)
+    with pytest.raises(ParameterError, match="WrenchStamped"):
+        analyze_bag(lab_bags["wrench"], options=opts)
+    with pytest.raises(ParameterError, match=r"analysis\.rate.*do not increase"):
+        analyze_bag(lab_bags["dup"], options=opts)                        # was ZeroDivisionError
+    with pytest.raises(ParameterError, match="strictly increasing"):
+        analyze_bag(lab_bags["dup"], options=AnalysisOptions(kappa=KAPPA, inertia=INERTIA, resolution=Q,
+                                                             rate=RATE))   # the estimator names the stamps
+
+
+def test_likelihood_is_not_promoted_for_a_landscape_it_does_not_model() -> None:
+    """A record whose scene has the gamma landscape law: the OU likelihood's fit is not reported as friction.*
+    (wrong_landscape, with the raw values in the reason), the binned fit keeps its own validity."""
+    from shear_cell.analysis.pipeline import analyze_chunks
+
+    t, theta_d, phi, _, _ = _synthetic(seed=4, n_ev=40)
+    res = analyze_chunks([(t, theta_d, phi)], kappa=KAPPA, inertia=INERTIA, rate=RATE, resolution=Q,
+                         scene={"scene.landscape.law": "gamma", "scene.friction.law": "log"})
+    flat = res.to_flat()
+    assert flat["friction.method"] == "likelihood"
+    for k in ("friction.tau0", "friction.gamma", "friction.omega0", "stochastic_torque.likelihood.D"):
+        v = flat[f"validity.{k}"]
+        assert v["code"] == "wrong_landscape" and "'gamma'" in v["reason"], (k, v)
+        assert np.isnan(flat[k])
+    assert res.likelihood is not None and f"gamma {res.likelihood.gamma:.4g}" in flat["validity.friction.gamma"]["reason"]
+    assert flat["validity.friction.binned.gamma"]["code"] != "wrong_landscape"

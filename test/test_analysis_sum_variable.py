@@ -24,7 +24,7 @@ def test_kotz_equals_mean_variance_matching(rho: float, M: int) -> None:
 def test_kotz_limits() -> None:
     assert kotz_shape(3.0, 0.0, 50) == pytest.approx(150.0)          # independent: shapes add
     assert kotz_shape(3.0, 1 - 1e-9, 50) == pytest.approx(3.0, rel=1e-5)   # fully correlated
-    with pytest.raises(ParameterError, match="sum_variable.rho"):
+    with pytest.raises(ParameterError, match=r"sum_variable\.rho"):
         kotz_shape(3.0, 1.0, 4)
 
 

@@ -67,3 +67,26 @@ def test_values_at_stationary_velocity() -> None:
     tc, tau_c = values_at_stationary_velocity(t, acc, moving, 2 * t)
     np.testing.assert_allclose(tc, [np.pi / 2, 3 * np.pi / 2], atol=1e-6)
     np.testing.assert_allclose(tau_c, 2 * tc, atol=1e-12)
+
+
+def test_gamma_shape_with_a_few_nonpositive_samples_is_fitted_on_the_rest_and_counted() -> None:
+    """A few samples <= 0 (estimator noise at a near-zero torque) are excluded and counted, not a silent null;
+    many of them reject the Gamma model (location 0)."""
+    from shear_cell.analysis.stages.torque import moments_with_uncertainty
+    from shear_cell.analysis.uncertainty import plan_blocks
+
+    rng = np.random.default_rng(14)
+    x = rng.gamma(10.0, 0.01, 100_000)
+    phi = np.arange(x.size) * 1e-3
+    plan = plan_blocks(0.0, phi[-1], 0.001, replicates=50, seed=1)
+    few = x.copy()
+    few[:5] = -0.001
+    m = moments_with_uncertainty(few, phi, plan)
+    assert m.gamma_excluded == 5 and m.gamma_shape.resolved
+    assert m.gamma_shape.value == pytest.approx(gamma_mle(x[5:]).shape, rel=1e-12)
+    assert m.gamma_shape.ci[0] < 10.0 < m.gamma_shape.ci[1]
+    assert m.pdf is not None and m.pdf.gamma is not None            # the figure keeps its Gamma overlay
+    many = x - 0.05                                                # ~10 % below 0: not a location-0 Gamma
+    r = moments_with_uncertainty(many, phi, plan)
+    assert r.gamma_shape.validity.code == "model_rejected" and r.gamma_excluded > 1000
+    assert r.mean.resolved                                         # the moments stay reported

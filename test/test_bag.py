@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import itertools
 from pathlib import Path
 
 import numpy as np
@@ -12,8 +13,8 @@ from rosbags.rosbag2.metadata import parse_qos
 
 from shear_cell.errors import BagError
 from shear_cell.recording import SCENE_KEY, SEED_KEY, BagReader, BagWriter, concat_chunks
-from shear_cell.recording import messages as M
-from shear_cell.recording import topics as T
+from shear_cell.recording import messages as M  # noqa: N812 (M, T: the message module and the contract)
+from shear_cell.recording import topics as T  # noqa: N812
 from shear_cell.scenes import load_scene, scene_to_yaml
 
 STORAGES = ("mcap", "sqlite3")
@@ -84,7 +85,7 @@ def test_decoder_falls_back_for_other_layouts() -> None:
     chunk = _decode(M.JOINT_STATE, raws, np.arange(9))
     assert np.array_equal(chunk["position"], np.array([[i, -i] for i in range(9)], dtype=float))
     assert np.array_equal(chunk["t_ns"], 10 * np.arange(9))
-    bad = raws + [M.serialize(M.joint_state(5, ("other",), [1.0]), M.JOINT_STATE)]
+    bad = [*raws, M.serialize(M.joint_state(5, ("other",), [1.0]), M.JOINT_STATE)]
     with pytest.raises(BagError, match="names"):
         _decode(M.JOINT_STATE, bad, np.arange(10))
 
@@ -251,36 +252,41 @@ def test_writer_streams_to_disk(tmp_path: Path, storage: str) -> None:
         assert r.message_count(T.GT_JOINTS) == n * reps
 
 
-def test_writer_refuses_to_overwrite_and_cleans_up(tmp_path: Path) -> None:
+def test_writer_refuses_to_overwrite(tmp_path: Path) -> None:
     path = tmp_path / "bag"
     path.mkdir()
     with pytest.raises(BagError, match="refusing to overwrite"):
         BagWriter(path)
-    other = tmp_path / "failed"
-    with pytest.raises(RuntimeError), BagWriter(other) as bag:
-        bag.add_contract_topic(T.CLOCK)
-        bag.write_many(T.CLOCK, [0], M.clock_cdr([0]))
-        raise RuntimeError("boom")
-    assert not other.exists()
+    assert list(path.iterdir()) == []
     with pytest.raises(BagError, match="not added"), BagWriter(tmp_path / "x") as bag:
         bag.write_raw(T.CLOCK, 0, b"")
 
 
-def test_interrupted_writer_leaves_a_valid_bag(tmp_path: Path) -> None:
+@pytest.mark.parametrize("storage", STORAGES)
+@pytest.mark.parametrize("error", [RuntimeError, KeyboardInterrupt])
+def test_an_error_in_the_block_keeps_a_finished_bag(tmp_path: Path, storage: str, error: type) -> None:
+    """Nothing recorded is lost: whatever ends the with-block, the bag is finished, never deleted."""
     path = tmp_path / "bag"
-    with pytest.raises(KeyboardInterrupt), BagWriter(path) as bag:
-        bag.add_contract_topic(T.CLOCK)
-        bag.write_many(T.CLOCK, [0, 1], M.clock_cdr([0, 1]))
-        raise KeyboardInterrupt
+
+    def record() -> None:
+        with BagWriter(path, storage) as bag:
+            bag.add_contract_topic(T.CLOCK)
+            bag.write_many(T.CLOCK, [0, 1], M.clock_cdr([0, 1]))
+            raise error
+
+    with pytest.raises(error):
+        record()
     with Reader(path) as r:
         assert r.message_count == 2
+    with BagReader(path) as b:
+        assert b.read_all(T.CLOCK)["t_ns"].tolist() == [0, 1]
 
 
 def test_reader_errors(tmp_path: Path) -> None:
     with pytest.raises(BagError, match="does not exist"):
         BagReader(tmp_path / "nope")
     (tmp_path / "empty").mkdir()
-    with pytest.raises(BagError, match="cannot read"):
+    with pytest.raises(BagError, match=r"cannot read bag: it has no \.mcap or \.db3"):
         BagReader(tmp_path / "empty").open()
     _write_synthetic(tmp_path / "bag", "mcap", _synthetic(3, np.random.default_rng(0)), "x: 1")
     with BagReader(tmp_path / "bag") as bag:
@@ -290,43 +296,63 @@ def test_reader_errors(tmp_path: Path) -> None:
             _ = bag.scene
 
 
-@pytest.mark.parametrize("storage", STORAGES)
-def test_bulk_write_equals_message_by_message(tmp_path: Path, storage: str) -> None:
-    """write_batch's fast path produces what the rosbags Writer produces per message."""
-    import sqlite3
+def _rosbags_messages(path: Path) -> list[tuple[str, int, bytes]]:
+    with Reader(path) as r:
+        return [(c.topic, t, bytes(raw)) for c, t, raw in r.messages()]
 
+
+@pytest.mark.parametrize("storage", STORAGES)
+def test_batch_and_block_writes_equal_the_rosbags_writer(tmp_path: Path, storage: str) -> None:
+    """What write_batch and write_blocks store is what the rosbags Writer stores message by message,
+    as every reader sees it: same messages, same log times, same order (ties in topic order)."""
     rng = np.random.default_rng(2)
     n = 12_000  # several MCAP chunks of 1 MiB
     names = [T.CLOCK, T.GT_JOINTS, T.ENCODER]
     s = np.arange(n) * 1_000_000
-    cdrs = [M.clock_cdr(s), M.joint_state_cdr(s, ("motor", "spring", "plate"), *rng.standard_normal((3, n, 3))),
-            M.joint_state_cdr(s, ("motor", "plate"), rng.standard_normal((n, 2)))]
+    arrays = [M.clock_array(s), M.joint_state_array(s, ("motor", "spring", "plate"), *rng.standard_normal((3, n, 3))),
+              M.joint_state_array(s + 500_000, ("motor", "plate"), rng.standard_normal((n, 2)))]
+    cdrs = [[bytes(row) for row in a] for a in arrays]
     stamps = np.concatenate([s, s, s + 500_000])
     index = np.repeat(np.arange(3), n)
     flat = [c for cs in cdrs for c in cs]
     perm = np.lexsort((index, stamps))
-    for name, bulk in (("bulk", True), ("slow", False)):
-        with BagWriter(tmp_path / name, storage) as bag:
-            for topic in names:
-                bag.add_contract_topic(topic)
-            for part in np.array_split(perm, 3):
-                bag.write_batch(names, index[part], stamps[part], [flat[i] for i in part], bulk=bulk)
-            assert bag.counts == {T.CLOCK: n, T.GT_JOINTS: n, T.ENCODER: n}
-    meta = [(tmp_path / name / "metadata.yaml").read_text() for name in ("bulk", "slow")]
-    assert meta[0].replace("bulk", "slow") == meta[1]
-    if storage == "mcap":
-        fast = (tmp_path / "bulk" / "bulk.mcap").read_bytes()
-        slow = (tmp_path / "slow" / "slow.mcap").read_bytes()
-        assert fast.replace(b"bulk.mcap", b"slow.mcap") == slow  # the file name is in the metadata record
-    else:
-        rows = []
-        for name in ("bulk", "slow"):
-            with sqlite3.connect(tmp_path / name / f"{name}.db3") as db:
-                rows.append(db.execute("SELECT id, topic_id, timestamp, data FROM messages ORDER BY id").fetchall())
-        assert rows[0] == rows[1] and len(rows[0]) == 3 * n
-    with BagReader(tmp_path / "bulk") as bag:
+    ts = M.typestore()
+    plugin = StoragePlugin.MCAP if storage == "mcap" else StoragePlugin.SQLITE3
+    with Writer(tmp_path / "ref", version=9, storage_plugin=plugin) as w:
+        conns = [w.add_connection(t, T.topic(t).type, typestore=ts,
+                                  offered_qos_profiles=[T.rosbags_qos(T.topic(t).qos)]) for t in names]
+        for i in perm.tolist():
+            w.write(conns[index[i]], int(stamps[i]), flat[i])
+    with BagWriter(tmp_path / "batch", storage) as bag:
+        for topic in names:
+            bag.add_contract_topic(topic)
+        for part in np.array_split(perm, 3):
+            bag.write_batch(names, index[part], stamps[part], [flat[i] for i in part])
+        assert bag.counts == {T.CLOCK: n, T.GT_JOINTS: n, T.ENCODER: n}
+    with BagWriter(tmp_path / "blocks", storage) as bag:
+        for topic in names:
+            bag.add_contract_topic(topic)
+        times = [s, s, s + 500_000]
+        for part in np.array_split(np.arange(n), 4):  # simulated chunks: one block per topic each
+            bag.write_blocks([(name, times[k][part], arrays[k][part] if k else cdrs[k][part[0]:part[-1] + 1])
+                              for k, name in enumerate(names)])
+    ref = _rosbags_messages(tmp_path / "ref")
+    assert len(ref) == 3 * n
+    assert _rosbags_messages(tmp_path / "batch") == ref
+    assert _rosbags_messages(tmp_path / "blocks") == ref
+    with Reader(tmp_path / "ref") as a, Reader(tmp_path / "blocks") as b:
+        assert [(c.topic, c.msgtype, c.msgcount, c.ext, c.digest) for c in a.connections] == \
+            [(c.topic, c.msgtype, c.msgcount, c.ext, c.digest) for c in b.connections]
+        assert (a.start_time, a.end_time, a.message_count) == (b.start_time, b.end_time, b.message_count)
+        if storage == "mcap":
+            chunks = b.storage.storages[0].chunks
+            assert len(chunks) > 3 and all(c.uncompressed_size <= 2**20 + 200 for c in chunks)
+            assert {c.compression for c in chunks} == {"zstd"}
+            # time-sliced: chunks do not overlap in time (the index fast path applies)
+            assert all(x.message_end_time <= y.message_start_time for x, y in itertools.pairwise(chunks))
+    with BagReader(tmp_path / "blocks") as bag:
         enc = bag.read_all(T.ENCODER)
-        assert np.array_equal(enc["t_ns"], s) and np.array_equal(enc["log_t_ns"], s + 500_000)
+        assert np.array_equal(enc["t_ns"], s + 500_000) and np.array_equal(enc["log_t_ns"], s + 500_000)
 
 
 def test_msg_docs_readme_documents_every_topic() -> None:
@@ -376,7 +402,8 @@ def test_decodes_what_rclpy_serializes() -> None:
     assert np.array_equal(chunk["t_ns"], np.arange(20) * (10**9 + 1000))
     assert M.stamped_vector_layout(M.WRENCH_STAMPED, "plate").decode(raws_w)[1].all()
     chunk = _decode(M.WRENCH_STAMPED, raws_w, np.zeros(20))
-    assert np.array_equal(chunk["torque_z"], 0.1 * np.arange(20)) and np.array_equal(chunk["force_x"], 0.2 * np.arange(20))
+    assert np.array_equal(chunk["torque_z"], 0.1 * np.arange(20))
+    assert np.array_equal(chunk["force_x"], 0.2 * np.arange(20))
     assert np.array_equal(_decode(M.CLOCK, raws_c, np.zeros(20))["t_ns"], np.arange(20) * 10**9 + 7)
 
 
@@ -456,3 +483,39 @@ def test_mcap_index_declines_overlapping_chunks(tmp_path: Path) -> None:
         assert mcap_index.topic_messages(r, T.GT_JOINTS) is None
     fast, slow = _read_both(path, T.GT_JOINTS)
     assert _equal_chunks(fast, slow)
+
+
+def test_signals_are_held_back_while_a_bag_is_finished() -> None:
+    """A Ctrl-C during close() cannot cut the footer off: it is noted, then raised once the block is done."""
+    import os
+    import signal
+
+    from shear_cell.recording.signals import deferred_signals
+
+    seen: list[list[int]] = []
+
+    def finish() -> None:
+        with deferred_signals() as caught:
+            os.kill(os.getpid(), signal.SIGINT)
+            os.kill(os.getpid(), signal.SIGTERM)  # a second signal: noted too, not raised
+            seen.append(list(caught))
+
+    with pytest.raises(KeyboardInterrupt):
+        finish()
+    assert seen == [[signal.SIGINT, signal.SIGTERM]]
+    assert signal.getsignal(signal.SIGINT) is signal.default_int_handler  # handlers restored
+
+
+def test_a_topic_of_another_type_is_a_clear_error(tmp_path: Path) -> None:
+    """A documented topic carrying another message type: BagError naming topic and type, not a KeyError."""
+    with BagWriter(tmp_path / "bag") as bag:
+        bag.add_topic(T.ENCODER, M.WRENCH_STAMPED, "reliable_deep")  # wrong type on the encoder topic
+        bag.write_many(T.ENCODER, [0, 1], M.wrench_stamped_cdr([0, 1], "plate", torque_z=[0.1, 0.2]))
+    with BagReader(tmp_path / "bag") as bag:
+        chunk = bag.read_all(T.ENCODER)
+        with pytest.raises(BagError, match=r"/encoder/joint_states carries geometry_msgs/msg/WrenchStamped "
+                                           r"messages, which have no field 'position'"):
+            _ = chunk["position"]
+        assert chunk["torque_z"].tolist() == [0.1, 0.2]
+        with pytest.raises(BagError, match="expected sensor_msgs/msg/JointState"):
+            next(bag.iter_chunks(T.ENCODER, msgtype=M.JOINT_STATE))

@@ -132,13 +132,13 @@ def test_bringup_finishes_cleanly_and_finalizes_the_bag(live_run):
 
 
 def test_ground_truth_equals_the_offline_simulator_bit_for_bit(live_run):
-    from shear_cell.nodes.follow import replay
+    from shear_cell.plate.commands import replay
     from shear_cell.plate.simulator import GroundTruth, Simulator
     bag = live_run["bag"]
     scene, seed = _scene(bag)
     gt, fr, cmd = (_read(bag, t) for t in ("/ground_truth/joint_states", "/ground_truth/friction",
                                            "/motor/command"))
-    commands = list(zip(cmd["t_ns"].tolist(), cmd["angular_z"].tolist()))
+    commands = list(zip(cmd["t_ns"].tolist(), cmd["angular_z"].tolist(), strict=True))
     ref = GroundTruth.concat(replay(Simulator(scene, seed), commands, DURATION))
     assert np.array_equal(gt["t_ns"], np.round(ref.t * 1e9).astype(np.int64))
     pos, vel, eff = gt["position"], gt["velocity"], gt["effort"]
@@ -183,7 +183,7 @@ def test_zero_message_loss(run, request):
     res = request.getfixturevalue(run)
     assert res["rc"] == 0, res["out"]
     bag = res["bag"]
-    n = int(round(DURATION * 1000)) + 1
+    n = round(DURATION * 1000) + 1
     gt = _read(bag, "/ground_truth/joint_states")
     fr = _read(bag, "/ground_truth/friction")
     enc = _read(bag, "/encoder/joint_states")
@@ -271,6 +271,7 @@ def test_torque_estimate_matches_the_true_torque(live_run):
 
 def test_statistics_pdfs_integrate_to_one_and_events_equal_offline(live_run):
     from shear_cell.statistics import detect_slip_events
+    from shear_cell.statistics.threshold import velocity_noise_floor
     bag = live_run["bag"]
     pdfs = _read(bag, "/statistics/torque_pdf")
     assert len(pdfs["data"]) >= int(DURATION) - 1
@@ -280,8 +281,11 @@ def test_statistics_pdfs_integrate_to_one_and_events_equal_offline(live_run):
         assert summary.size == 5 and summary[0] > 0
         assert np.isclose(np.sum(dens * np.diff(edges)), 1.0, rtol=0, atol=1e-12)
     est, vel = _read(bag, "/torque/estimate"), _read(bag, "/torque/plate_velocity")
+    # the node's default threshold: the encoder's noise floor (3e-5 rad, 1 kHz, window 51, order 3)
+    scene, _ = _scene(bag)
+    floor = velocity_noise_floor(scene.encoder.resolution, scene.encoder.rate, 51, 3)
     ref = detect_slip_events(est["t"], vel["angular_x"], vel["angular_z"], est["torque_z"],
-                             velocity_threshold=1e-3)
+                             velocity_threshold=floor)
     got = np.array(_read(bag, "/statistics/slip_event")["data"]).reshape(-1, 5)
     assert len(ref) >= 2
     np.testing.assert_allclose(got, ref.as_rows(), rtol=0, atol=1e-12)

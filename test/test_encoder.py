@@ -38,7 +38,7 @@ def test_quantize_counts_whole_ticks(resolution: float) -> None:
 def test_quantize_ideal_is_identity_and_rejects_bad_resolution() -> None:
     x = np.linspace(0, 1, 7)
     assert quantize(x, 0.0) is x
-    with pytest.raises(ParameterError, match="encoder.resolution"):
+    with pytest.raises(ParameterError, match=r"encoder\.resolution"):
         quantize(x, -1e-5)
 
 
@@ -123,8 +123,22 @@ def test_push_rejects_bad_input() -> None:
     enc.push([0.0, 0.001], [0, 0], [0, 0], [0, 0], [0, 0])
     with pytest.raises(ParameterError, match="increasing"):
         enc.push([0.0005], [0], [0], [0], [0])
-    with pytest.raises(ParameterError, match="encoder.rate"):
+    with pytest.raises(ParameterError, match=r"encoder\.rate"):
         EncoderModel(EncoderSpec(rate=0.0), 0)
+    with pytest.raises(ParameterError, match=r"encoder.rate=1000000000.0 .* \(0, 1e\+06\]"):  # no MemoryError
+        EncoderModel(EncoderSpec(rate=1e9), 0)
+
+
+def test_non_finite_sample_is_named_with_its_index_and_time() -> None:
+    enc = EncoderModel(EncoderSpec(), 0)
+    t = np.arange(5) * 1e-3
+    phi = np.array([0.0, 1e-4, np.nan, 3e-4, np.inf])
+    with pytest.raises(ParameterError) as info:
+        enc.push(t, t, phi, np.ones(5), np.ones(5))
+    assert info.value.key == "encoder input phi[2]"
+    assert "t = 0.002 s" in str(info.value) and "2 non-finite sample(s)" in str(info.value)
+    assert enc.samples_emitted == 0  # nothing consumed: the stream can go on with good data
+    assert len(enc.push(t, t, t, np.ones(5), np.ones(5))) == 5
 
 
 def test_stream_starting_late_starts_on_the_grid() -> None:

@@ -101,13 +101,13 @@ def test_streaming_equals_offline(chunk: int) -> None:
 
 def test_bad_options_raise_parameter_error() -> None:
     t = np.arange(100) / RATE
-    with pytest.raises(ParameterError, match="estimator.window"):
+    with pytest.raises(ParameterError, match=r"estimator\.window"):
         estimate_torque(t, t, t, kappa=1, inertia=0, window=20)
-    with pytest.raises(ParameterError, match="estimator.kappa"):
+    with pytest.raises(ParameterError, match=r"estimator\.kappa"):
         estimate_torque(t, t, t, kappa=-1, inertia=0, window=21)
-    with pytest.raises(ParameterError, match="estimator.window"):
+    with pytest.raises(ParameterError, match=r"estimator\.window"):
         estimate_torque(t[:10], t[:10], t[:10], kappa=1, inertia=0, window=21)
-    with pytest.raises(ParameterError, match="estimator.polyorder"):
+    with pytest.raises(ParameterError, match=r"estimator\.polyorder"):
         StreamingTorqueEstimator(1, 0, 21, 1, 1000.0)
 
 

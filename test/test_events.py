@@ -20,7 +20,8 @@ def _half_sine_trajectory(seed: int = 0):
     v_parts, phi_parts, truth = [], [], []
     t_idx, phi0 = 0, 0.0
     for k in range(n_ev):
-        v_parts.append(np.zeros(stick[k])); phi_parts.append(np.full(stick[k], phi0))
+        v_parts.append(np.zeros(stick[k]))
+        phi_parts.append(np.full(stick[k], phi0))
         t_idx += stick[k]
         t_start = (t_idx - 1) * DT                 # last stuck sample
         T = dur[k] * DT
@@ -31,7 +32,8 @@ def _half_sine_trajectory(seed: int = 0):
         size = 2 * amp[k] * T / np.pi
         truth.append((t_start, T, size, phi0))
         phi0 += size
-    v_parts.append(np.zeros(stick[-1])); phi_parts.append(np.full(stick[-1], phi0))
+    v_parts.append(np.zeros(stick[-1]))
+    phi_parts.append(np.full(stick[-1], phi0))
     v = np.concatenate(v_parts)
     phi = np.concatenate(phi_parts)
     t = np.arange(v.size) * DT
@@ -88,7 +90,7 @@ def test_streaming_equals_offline(chunk: int) -> None:
 
 
 def test_bad_threshold() -> None:
-    with pytest.raises(ParameterError, match="events.velocity_threshold"):
+    with pytest.raises(ParameterError, match=r"events\.velocity_threshold"):
         StreamingSlipDetector(-1.0)
 
 

@@ -51,9 +51,9 @@ def test_linear_and_coulomb():
     law, p = friction_params(FrictionSpec(law="coulomb", tau0=0.2, gamma=0.5, static_excess=0.05))
     assert law == COULOMB and tau_d(law, p, 3.0) == 0.2
     assert static_threshold(law, p) == pytest.approx(0.25)
-    with pytest.raises(ParameterError, match="friction.law"):
+    with pytest.raises(ParameterError, match=r"friction\.law"):
         friction_params(FrictionSpec(law="viscous"))
-    with pytest.raises(ParameterError, match="friction.omega0"):
+    with pytest.raises(ParameterError, match=r"friction\.omega0"):
         friction_params(FrictionSpec(law="log", omega0=0.0))
     assert LOG == 0
 
@@ -75,5 +75,5 @@ def test_drive_profiles_and_closed_form_reach_time():
     o = steps.override(2.0, 3.0)
     assert float(o.omega(2.5)) == 0.5 and float(o.omega(3.0)) == 2.0
     assert float(o.theta(3.0)) == float(steps.theta(3.0))
-    with pytest.raises(ParameterError, match="drive.times"):
+    with pytest.raises(ParameterError, match=r"drive\.times"):
         drive_from_spec(DriveSpec(profile="steps", times=(2.0, 1.0), omegas=(1.0, 2.0)))

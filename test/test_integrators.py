@@ -1,12 +1,13 @@
 """Schemes: convergence order, reproducibility, chunking, drive overrides, validation."""
 from __future__ import annotations
 
+import re
 from dataclasses import fields, replace
 
 import numpy as np
 import pytest
 
-from shear_cell.errors import ParameterError
+from shear_cell.errors import ParameterError, SimulationError
 from shear_cell.plate import GroundTruth, Simulator, max_dt
 from shear_cell.plate.convergence import observed_order, work_precision
 from shear_cell.scenes.spec import (
@@ -29,7 +30,7 @@ PAPER = Scene(integrator=IntegratorSpec("rk4", 1e-3), output=OutputSpec(rate=100
               drive=DriveSpec(omega=0.05))
 
 
-@pytest.mark.parametrize("scheme,order", [("euler", 1), ("rk2", 2), ("rk4", 4)])
+@pytest.mark.parametrize(("scheme", "order"), [("euler", 1), ("rk2", 2), ("rk4", 4)])
 def test_convergence_order(scheme, order):
     # smooth slip: log law above omega0, strong enough damping that v stays > 0
     sc = Scene(drive=DriveSpec(omega=1.0), spring=SpringSpec(kappa=0.36),
@@ -74,7 +75,7 @@ def test_drive_override_reproducible_and_chunk_independent():
     # motor angle is the exact integral of the drive
     np.testing.assert_allclose(ga.theta_d, np.where(m, 0.05 * 12.345 + 0.2 * (ga.t - 12.345),
                                                     0.05 * ga.t), rtol=1e-13)
-    with pytest.raises(ParameterError, match="t_from"):
+    with pytest.raises(ParameterError, match=r"t_from"):
         a.set_drive_speed(0.1, 1.0)
 
 
@@ -99,19 +100,22 @@ def test_ground_truth_consistency():
 
 
 def test_dt_validation():
-    with pytest.raises(ParameterError, match="integrator.dt"):
+    with pytest.raises(ParameterError, match=r"integrator\.dt"):
         Simulator(replace(PAPER, integrator=IntegratorSpec("rk4", 0.0)), 0)
     bound = max_dt(PAPER, "rk4")
-    with pytest.raises(ParameterError, match="integrator.dt") as err:
+    with pytest.raises(ParameterError, match=r"integrator\.dt") as err:
         Simulator(replace(PAPER, integrator=IntegratorSpec("rk4", 1.01 * bound)), 0)
-    assert f"{bound:.6g}" in str(err.value)
+    # the printed limit is itself accepted, and close to the exact bound
+    printed = float(re.search(r"<= ([0-9.e+-]+) s", str(err.value)).group(1))
+    assert printed <= bound and printed == pytest.approx(bound, rel=1e-5)
+    Simulator(replace(PAPER, integrator=IntegratorSpec("rk4", printed)), 0)
     Simulator(replace(PAPER, integrator=IntegratorSpec("rk4", bound)), 0)
-    with pytest.raises(ParameterError, match="integrator.scheme"):
+    with pytest.raises(ParameterError, match=r"integrator\.scheme"):
         Simulator(replace(PAPER, integrator=IntegratorSpec("overdamped", 1e-3)), 0)
     od = replace(PAPER, plate=PlateSpec(inertia=0.0))
-    with pytest.raises(ParameterError, match="friction.law"):
+    with pytest.raises(ParameterError, match=r"friction\.law"):
         Simulator(od, 0)  # log law at I = 0
-    with pytest.raises(ParameterError, match="friction.law"):
+    with pytest.raises(ParameterError, match=r"friction\.law"):
         Simulator(replace(od, friction=FrictionSpec(law="coulomb")), 0)
     sim = Simulator(replace(od, friction=FrictionSpec(law="linear", tau0=0.1, gamma=0.5)), 0)
     assert sim.scheme == "overdamped"
@@ -122,19 +126,17 @@ def test_stop_located_inside_step(scheme):
     # a decelerating Coulomb slip (kappa s < tau0): the step overshoots v = 0,
     # the root finder must put the stop where |v| < 1e-13, and its time must
     # match the closed form v(t) = v0 - (tau0 - kappa s0) t / I + O(t^2) root.
-    from shear_cell.plate.kernels import EULER, RK2, RK4, V_TOL, _locate_stop, slip_step
+    from shear_cell.plate.kernels import EULER, RK2, RK4, V_TOL, DriveArrays, Model, _locate_stop, slip_step
     from shear_cell.plate.landscape import make_landscape
 
     sid = {"euler": EULER, "rk2": RK2, "rk4": RK4}[scheme]
-    law, p = 2, np.array([0.1, 0.0, 0.1, 0.0])
-    ls = make_landscape(LandscapeSpec(law="none"), 0)
-    tk, wk, sk = np.array([0.0]), np.array([0.0]), np.array([0.0])  # motor at rest
     inertia, kappa, s0, v0, h = 0.01, 0.36, 0.1, 0.05, 0.02
-    args = (tk, wk, sk, law, p, inertia, kappa, ls.seed, ls.li, ls.lf, ls.base, ls.cxl, ls.cxr,
-            ls.mc, ls.sdl)
-    s1, p1, v1 = slip_step(sid, h, 0.0, s0, 0.0, v0, 0, *args)
+    model = Model(2, np.array([0.1, 0.0, 0.1, 0.0]), inertia, kappa, sid, h)  # Coulomb law
+    land = make_landscape(LandscapeSpec(law="none"), 0)
+    drv = DriveArrays(np.array([0.0]), np.array([0.0]), np.array([0.0]), np.array([0.0]))  # motor at rest
+    _, _, v1 = slip_step(model, drv, land, h, 0.0, s0, 0.0, v0, 0)
     assert v1 < 0
-    x, s_stop, p_stop, v_stop = _locate_stop(sid, h, 0.0, s0, 0.0, v0, 0, *args, v0, v1)
+    x, _, _, v_stop = _locate_stop(model, drv, land, h, 0.0, s0, 0.0, v0, 0, v1)
     assert abs(v_stop) < V_TOL == 1e-13
     # exact: I v'' = -kappa v -> v = v0 cos(w t) - (tau0 - kappa s0)/(I w) sin(w t)
     w = np.sqrt(kappa / inertia)
@@ -165,3 +167,70 @@ def test_frequent_drive_commands_keep_memory_bounded():
     for i, w in enumerate(omegas):
         ref.set_drive_speed(float(w), 0.01 * (i + 1))
     assert _equal(gt, ref.run(t))
+
+
+@pytest.mark.parametrize("scheme", ["euler", "rk4"])
+def test_output_rate_does_not_change_the_trajectory(scheme):
+    # the step sequence does not depend on the sample times: runs at different
+    # output rates agree bitwise at the times they share (stochastic scene,
+    # where any change of steps would show: the rough landscape amplifies it)
+    sc = replace(PAPER, integrator=IntegratorSpec(scheme, 1e-3))
+    fine = Simulator(replace(sc, output=OutputSpec(rate=100.0)), seed=4).run(60.0)
+    coarse_sim = Simulator(replace(sc, output=OutputSpec(rate=4.0)), seed=4)
+    coarse = GroundTruth.concat([coarse_sim.run(t) for t in (7.3, 30.0, 60.0)])
+    assert not np.all(fine.stuck) and not np.all(~fine.stuck)
+    idx = np.round(coarse.t * 100.0).astype(int)
+    assert np.array_equal(fine.t[idx], coarse.t)
+    for f in fields(GroundTruth):
+        assert np.array_equal(getattr(fine, f.name)[idx], getattr(coarse, f.name)), f.name
+    # the transitions (exact detachment and stop times) are the same too
+    a = Simulator(replace(sc, output=OutputSpec(rate=100.0)), seed=4, record_transitions=True)
+    b = Simulator(replace(sc, output=OutputSpec(rate=3.0)), seed=4, record_transitions=True)
+    a.run(60.0)
+    b.run(20.0)
+    b.run(60.0)
+    ta, tb = a.pop_transitions(), b.pop_transitions()
+    assert len(ta) > 10 and np.array_equal(ta.t, tb.t) and np.array_equal(ta.phi, tb.phi)
+    assert np.array_equal(ta.detach[::2], np.ones(len(ta.t[::2]), bool))  # detach, stop, detach, ...
+    assert not np.any(ta.detach[1::2]) and np.all(np.diff(ta.t) >= 0)
+
+
+def test_transitions_match_the_samples():
+    sim = Simulator(replace(PAPER, output=OutputSpec(rate=1000.0)), seed=2, record_transitions=True)
+    gt = sim.run(30.0)
+    tr = sim.pop_transitions()
+    assert len(sim.pop_transitions()) == 0  # popped
+    # every sample is stuck exactly when it lies between a stop and the next detachment
+    t_det, t_stop = tr.t[tr.detach], tr.t[~tr.detach]
+    inside = np.zeros(gt.t.size, bool)
+    for a, b in zip(t_det, np.append(t_stop, np.inf)[: t_det.size], strict=True):
+        inside |= (gt.t > a) & (gt.t < b)
+    edge = np.isin(gt.t, tr.t)
+    assert np.array_equal(~gt.stuck[~edge], inside[~edge])
+    # stretch at the detachment: the static threshold tau0 + tau_s(phi) over kappa
+    from shear_cell.plate.landscape import Landscape
+
+    ts = Landscape(PAPER.landscape, 2)(tr.phi[tr.detach])
+    np.testing.assert_allclose(PAPER.spring.kappa * tr.stretch[tr.detach], PAPER.friction.tau0 + ts,
+                               rtol=0, atol=1e-14)
+    with pytest.raises(SimulationError, match=r"record_transitions"):
+        Simulator(PAPER, seed=2).pop_transitions()
+
+
+def test_event_buffer_and_landscape_ring_grow():
+    # a sliding scene with steps far longer than the landscape's ring buffer,
+    # and more transitions than the first event buffer holds
+    from shear_cell.plate.landscape import RING, Landscape
+
+    sc = Scene(drive=DriveSpec(omega=60.0), spring=SpringSpec(kappa=0.12), plate=PlateSpec(inertia=1.0),
+               friction=FrictionSpec("coulomb", 0.1, 0.0, 0.1, 0.05),
+               landscape=LandscapeSpec("ou", 1e-2, 10.0), integrator=IntegratorSpec("rk4", 0.9),
+               output=OutputSpec(rate=10.0))
+    sim = Simulator(sc, seed=1, record_transitions=True)
+    gt = sim.run(300.0)
+    assert sim._land.base.shape[1] > RING  # grown: one step covers more than RING base cells
+    np.testing.assert_array_equal(gt.tau_s, Landscape(sc.landscape, 1)(gt.phi))
+    stop_go = Simulator(replace(PAPER, drive=DriveSpec(omega=0.5), output=OutputSpec(rate=10.0)), seed=3,
+                        record_transitions=True)
+    stop_go.run(1500.0)
+    assert len(stop_go.pop_transitions()) > 1024

@@ -101,11 +101,11 @@ def test_memory_bounded_and_window():
 
 
 def test_parameter_errors():
-    with pytest.raises(ParameterError, match="landscape.shape"):
+    with pytest.raises(ParameterError, match=r"landscape\.shape"):
         Landscape(LandscapeSpec(law="gamma", D=1e-3, a=1.0, shape=2.3), 0)
-    with pytest.raises(ParameterError, match="landscape.a"):
+    with pytest.raises(ParameterError, match=r"landscape\.a"):
         Landscape(LandscapeSpec(law="ou", D=1e-3, a=0.0), 0)
-    with pytest.raises(ParameterError, match="landscape.D"):
+    with pytest.raises(ParameterError, match=r"landscape\.D"):
         Landscape(LandscapeSpec(law="ou", D=-1.0, a=1.0), 0)
 
 
@@ -119,3 +119,27 @@ def test_hash_normals_are_standard_normal():
     assert np.max(np.abs(approx - ndtri(p)) / np.maximum(np.abs(ndtri(p)), 1e-3)) < 1.2e-9
     z = np.array([hash_normal(np.uint64(3), 0, 5, i, 7) for i in range(20000)])
     assert stats.kstest(z, "norm").pvalue > 0.01
+
+
+def test_gamma_spectrum_at_small_scales():
+    # the gamma law is refined exactly too: Y = |X|^2 of an n-dimensional OU vector (rate a/2, unit
+    # variance) has increments 2 X.dX, variance 4 |X|^2 a dphi, so tau_s increments have variance
+    # (D/a)/(2n) * 4 n a dphi = 2 D dphi, as for the OU law, at every resolution
+    D, a = 1e-3, 1.0
+    for shape in (0.5, 10.0):
+        ls = Landscape(LandscapeSpec(law="gamma", D=D, a=a, shape=shape), seed=6)
+        for dphi in (1e-4, 1e-7, 1e-10):
+            phi = np.arange(4000) * 0.00731 + 1.0
+            pairs = np.empty(2 * phi.size)
+            pairs[0::2] = phi
+            pairs[1::2] = phi + dphi
+            x = ls(pairs)
+            inc = x[1::2] - x[0::2]
+            assert abs(np.var(inc) / (2 * D * dphi) - 1.0) < 0.15, (shape, dphi)
+
+
+def test_scalar_query_and_seed_range():
+    ls = Landscape(LandscapeSpec(law="ou", D=1e-3, a=1.0), seed=2**63 - 1)
+    assert ls(0.25).shape == () and float(ls(0.25)) == float(ls([0.25])[0])
+    with pytest.raises(ParameterError, match="seed"):
+        Landscape(LandscapeSpec(law="ou", D=1e-3, a=1.0), seed=2**63)

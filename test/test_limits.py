@@ -9,6 +9,7 @@ import pytest
 from scipy.integrate import solve_ivp
 
 from shear_cell.plate import Simulator
+from shear_cell.scenes.physics_checks import SceneWarning
 from shear_cell.scenes.spec import (
     DriveSpec,
     FrictionSpec,
@@ -132,7 +133,7 @@ def test_log_law_slip_matches_solve_ivp():
     gt = Simulator(sc, seed=0).run(t0 + 0.4)
 
     def rhs(t, y):
-        s, phi, v = y
+        s, _phi, v = y
         td = tau0 + gam * (v - 2 * w0 * math.log1p(v / w0)) if v >= 0 else tau0 - gam * v
         return [omega - v, v, (kappa * s - td) / inertia]
 
@@ -172,7 +173,11 @@ def test_abbm_velocity_is_gamma(c):
                landscape=LandscapeSpec(law="ou", D=D, a=1e-4),
                integrator=IntegratorSpec("overdamped", 0.005 * gam / kappa),
                output=OutputSpec(rate=2.0))
-    gt = Simulator(sc, seed=0).run(6000.0)
+    # tau0 = 0 (ABBM's offset is irrelevant): the landscape (sd 100 N m) makes the
+    # reaction torque negative half the time, which the simulator must say
+    with pytest.warns(SceneWarning, match=r"negative on about 50 %"):
+        sim = Simulator(sc, seed=0)
+    gt = sim.run(6000.0)
     v = gt.v[gt.t > 200.0]
     assert np.all(v >= 0.0)
     shape = _half_moment_shape(v)

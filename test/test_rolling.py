@@ -62,7 +62,7 @@ def test_gamma_shape_mle_matches_scipy() -> None:
 
 
 def test_bad_window_and_edges() -> None:
-    with pytest.raises(ParameterError, match="statistics.window"):
+    with pytest.raises(ParameterError, match=r"statistics\.window"):
         RollingMoments(0)
-    with pytest.raises(ParameterError, match="statistics.edges"):
+    with pytest.raises(ParameterError, match=r"statistics\.edges"):
         RollingHistogram([1.0, 0.0], 10)

@@ -134,27 +134,27 @@ def test_abbm_overrides_are_consistent() -> None:
 def test_unknown_section_in_file_suggests(tmp_path) -> None:
     path = tmp_path / "typo.yaml"
     path.write_text("sprin:\n  kappa: 0.5\n")
-    with pytest.raises(ParameterError, match="did you mean 'spring'"):
+    with pytest.raises(ParameterError, match=r"did you mean 'spring'"):
         load_scene(str(path))
     path.write_text("friction:\n  tau_0: 0.5\n")
-    with pytest.raises(ParameterError, match="did you mean 'friction.tau0'"):
+    with pytest.raises(ParameterError, match=r"did you mean 'friction\.tau0'"):
         load_scene(str(path))
 
 
 def test_unknown_scene_and_bad_yaml(tmp_path) -> None:
-    with pytest.raises(SceneError, match="did you mean 'paper'"):
+    with pytest.raises(SceneError, match=r"did you mean 'paper'"):
         load_scene("papr")
-    with pytest.raises(SceneError, match="does not exist"):
+    with pytest.raises(SceneError, match=r"does not exist"):
         load_scene(str(tmp_path / "missing.yaml"))
     bad = tmp_path / "bad.yaml"
     bad.write_text("spring: [unclosed\n")
-    with pytest.raises(SceneError, match="invalid YAML"):
+    with pytest.raises(SceneError, match=r"invalid YAML"):
         load_scene(str(bad))
 
 
 def test_validate_scene_rechecks_hand_built_scenes() -> None:
     scene = Scene(spring=dataclasses.replace(Scene().spring, kappa=-1.0))
-    with pytest.raises(ParameterError, match="spring.kappa"):
+    with pytest.raises(ParameterError, match=r"spring\.kappa"):
         validate_scene(scene)
 
 
@@ -194,5 +194,90 @@ def test_round_trip_with_awkward_strings() -> None:
 
 def test_scene_yaml_seed_validation() -> None:
     text = scene_to_yaml(load_scene("paper"), 3).replace("seed: 3", "seed: -3")
-    with pytest.raises(ParameterError, match="seed"):
+    with pytest.raises(ParameterError, match=r"seed"):
         scene_from_yaml(text)
+
+
+def test_duplicate_keys_are_an_error_naming_key_and_lines(tmp_path) -> None:
+    path = tmp_path / "dup.yaml"
+    path.write_text("spring:\n  kappa: 0.5\nplate:\n  inertia: 0.02\nspring:\n  kappa: 0.7\n")
+    with pytest.raises(SceneError, match=r"duplicate key 'spring' on line 5 \(first given on line 1\)"):
+        load_scene(str(path))
+    path.write_text("friction:\n  tau0: 0.1\n  gamma: 0.01\n  tau0: 0.2\n")
+    with pytest.raises(SceneError, match=r"dup.yaml: duplicate key 'tau0' on line 4 \(first given on line 2\)"):
+        load_scene(str(path))
+    with pytest.raises(SceneError, match=r"duplicate key 'seed'"):
+        scene_from_yaml("seed: 1\nseed: 2\n")
+
+
+def test_unreadable_scene_files_are_scene_errors(tmp_path) -> None:
+    path = tmp_path / "latin1.yaml"
+    path.write_bytes("description: caf\u00e9\n".encode("latin-1"))
+    with pytest.raises(SceneError, match=r"latin1.yaml: not a UTF-8 text file \(byte 16"):
+        load_scene(str(path))
+    folder = tmp_path / "dir.yaml"
+    folder.mkdir()
+    with pytest.raises(SceneError, match=r"dir\.yaml"):
+        load_scene(str(folder))
+
+
+@pytest.mark.parametrize("key", ["output.rate", "encoder.rate"])
+def test_rates_bounded_before_any_allocation(key: str) -> None:
+    with pytest.raises(ParameterError) as info:
+        load_scene("paper", [f"{key}=1e9"])
+    assert info.value.key == key and info.value.value == 1e9 and "<= 100000 (Hz)" in info.value.allowed
+    assert getattr(load_scene("paper", [f"{key}=1e5"]), key.split(".")[0]).rate == 1e5
+
+
+@pytest.mark.parametrize("name", ["paper", "recovery", "abbm"])
+def test_printed_dt_limit_is_accepted(name: str) -> None:
+    limit = _dt_limit(load_scene(name))
+    with pytest.raises(ParameterError) as info:
+        load_scene(name, [f"integrator.dt={limit * (1 + 1e-12)!r}"])
+    printed = info.value.allowed.split("<= ")[1].split(" ")[0]
+    assert float(printed) <= limit and float(printed) == pytest.approx(limit, rel=1e-5)
+    assert load_scene(name, [f"integrator.dt={printed}"]).integrator.dt == float(printed)
+
+
+def test_printable_at_most_never_exceeds() -> None:
+    import random
+
+    from shear_cell.scenes.schema import printable_at_most
+
+    rng = random.Random(3)
+    for _ in range(2000):
+        x = 10 ** rng.uniform(-12, 6)
+        text = printable_at_most(x)
+        assert float(text) <= x and float(text) >= x * (1 - 1e-5)
+    assert printable_at_most(0.05235987755982989) == "0.0523598"
+
+
+def test_scene_seed_uses_the_one_seed_range() -> None:
+    text = scene_to_yaml(load_scene("paper"), 2**63 - 1)
+    assert scene_from_yaml(text)[1] == 2**63 - 1
+    with pytest.raises(ParameterError, match=r"seed=9223372036854775808 .*2\*\*63 - 1"):
+        scene_from_yaml(text.replace(f"seed: {2**63 - 1}", f"seed: {2**63}"))
+
+
+def test_landscape_against_friction_warnings() -> None:
+    from scipy import stats
+
+    from shear_cell.scenes import scene_warnings
+    from shear_cell.scenes.physics_checks import negative_torque_fraction
+
+    for name in SHIPPED:  # no shipped scene asks for a negative reaction torque
+        assert scene_warnings(load_scene(name)) == [], name
+    # the case: sqrt(D/a) >> tau0, the plate ran ahead of the motor
+    strong = load_scene("paper", ["landscape.D=0.05", "landscape.a=0.5"])
+    (text,) = scene_warnings(strong)
+    floor = 0.1 - (2 * math.log(2) - 1) * 0.01 * 0.1
+    p = stats.norm.cdf(-floor / math.sqrt(0.05 / 0.5))
+    assert negative_torque_fraction(strong) == pytest.approx(p, rel=1e-9)
+    assert "sqrt(D/a) = 0.316 N m" in text and f"about {100 * p:.2g} %" in text and "landscape.D = 0.05" in text
+    # the gamma law is bounded below by -sqrt(shape D/a): compare with scipy's Gamma CDF
+    g = load_scene("paper_gamma", ["landscape.D=0.01", "landscape.shape=2"])
+    theta = math.sqrt(0.01 / 2)
+    assert negative_torque_fraction(g) == pytest.approx(stats.gamma(2).cdf(2 - floor / theta), rel=1e-9)
+    # paper_gamma: tau_s >= -0.1 N m, just below -0.0996: a vanishing tail
+    assert 0.0 < negative_torque_fraction(load_scene("paper_gamma")) < 1e-15
+    assert negative_torque_fraction(load_scene("paper_gamma", ["friction.tau0=0.11"])) == 0.0

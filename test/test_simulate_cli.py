@@ -2,12 +2,11 @@
 
 The pipeline is checked against a synthetic simulator with the
 ``shear_cell.plate.simulator.Simulator`` interface (so the bag contents have
-an independent expectation), and end to end with the real Simulator when it
-can be imported (same seed -> bit-identical bag, different seed -> different).
+an independent expectation), and end to end with the real Simulator (same
+seed -> bit-identical bag, different seed -> different).
 """
 from __future__ import annotations
 
-import importlib.util
 import math
 import subprocess
 import sys
@@ -22,17 +21,10 @@ from shear_cell.cli.main import build_parser, main
 from shear_cell.encoder import EncoderModel
 from shear_cell.errors import BagError, ParameterError
 from shear_cell.recording import BagReader
-from shear_cell.recording import topics as T
+from shear_cell.recording import topics as T  # noqa: N812 (T: the topic contract)
 from shear_cell.scenes import list_scenes, load_scene
 
 ROOT = Path(__file__).resolve().parents[1]
-
-
-def _has_simulator() -> bool:
-    try:
-        return importlib.util.find_spec("shear_cell.plate.simulator") is not None
-    except ModuleNotFoundError:
-        return False
 
 
 class FakeSimulator:
@@ -56,7 +48,7 @@ class FakeSimulator:
 
     def run(self, t_end: float) -> SimpleNamespace:
         rate = self.scene.output.rate
-        k = np.arange(self._k, int(math.floor(t_end * rate + 1e-9)) + 1)
+        k = np.arange(self._k, math.floor(t_end * rate + 1e-9) + 1)
         self._k = int(k[-1]) + 1 if k.size else self._k
         self.t = t_end
         t = k * (1.0 / rate)
@@ -190,7 +182,6 @@ def test_cli_simulate_with_fake(tmp_path: Path, monkeypatch: pytest.MonkeyPatch,
     assert not (tmp_path / "y").exists()
 
 
-@pytest.mark.skipif(not _has_simulator(), reason="shear_cell.plate.simulator not importable yet")
 def test_real_simulator_is_reproducible(tmp_path: Path) -> None:
     scene = load_scene("paper", ["encoder.jitter=1e-5"])
     for name, seed in (("a", 7), ("b", 7), ("c", 8)):
@@ -220,3 +211,139 @@ def test_progress_bar_draws_only_when_enabled() -> None:
     with Progress(20.0, stream=quiet) as bar:
         bar.update(10.0)
     assert quiet.getvalue() == ""
+
+
+def test_run_limits_fail_before_work(tmp_path: Path) -> None:
+    """One seed range, bounded duration and chunk, enough ground-truth samples: errors name the option."""
+    scene = load_scene("paper")
+    before = FakeSimulator.instances
+    cases = [({"seed": 2**64}, "--seed"), ({"seed": 2**63}, "--seed"), ({"duration": 1e12}, "--duration"),
+             ({"chunk_duration": 1e-9}, "--chunk"), ({"chunk_duration": 1e6}, "--chunk")]
+    for kwargs, key in cases:
+        args = {"seed": 1, "duration": 10.0, "chunk_duration": 10.0, **kwargs}
+        with pytest.raises(ParameterError) as info:
+            offline.simulate_to_bag(scene, args["seed"], args["duration"], tmp_path / "x",
+                                    chunk_duration=args["chunk_duration"], simulator_factory=FakeSimulator)
+        assert info.value.key == key, kwargs
+    slow = load_scene("paper", ["output.rate=0.05"])  # one ground-truth sample in 10 s: no encoder record
+    with pytest.raises(ParameterError, match=r"output\.rate=0\.05 .* >= 1/--duration = 0\.1 Hz"):
+        offline.simulate_to_bag(slow, 1, 10.0, tmp_path / "x", simulator_factory=FakeSimulator)
+    with pytest.raises(ParameterError, match="ground_truth_rate"):
+        offline.simulate_to_bag(scene, 1, 1.0, tmp_path / "x", simulator_factory=FakeSimulator,
+                                record=offline.Recording(ground_truth_rate=300.0))  # 1000 / 300 not an integer
+    assert FakeSimulator.instances == before and not (tmp_path / "x").exists()
+
+
+@pytest.mark.parametrize(("argv", "key"), [
+    (["--set", "encoder.rate=1e9"], "encoder.rate"), (["--set", "output.rate=1e9"], "output.rate"),
+    (["--seed", "-1"], "--seed"), (["--record", "encoder,gt"], "--record"),
+    (["--ground-truth-rate", "7"], "--ground-truth-rate"), (["--duration", "1e12"], "--duration"),
+    (["--chunk", "1e-9"], "--chunk")])
+def test_cli_bad_input_is_a_clear_error(tmp_path: Path, argv: list[str], key: str,
+                                        capsys: pytest.CaptureFixture[str]) -> None:
+    # in-process: main() turns ShearCellError into exit 2; any other exception would fail this test
+    assert main(["simulate", "paper", "--duration", "1", "--out", str(tmp_path / "bag"), *argv]) == 2
+    assert f"error: {key}=" in capsys.readouterr().err
+    assert not (tmp_path / "bag").exists()
+
+
+def test_cli_unwritable_out_is_a_clear_error(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
+    (tmp_path / "file").write_text("not a directory")
+    assert main(["simulate", "paper", "--duration", "1", "--out", str(tmp_path / "file" / "bag")]) == 2
+    assert "cannot create the bag directory: Not a directory" in capsys.readouterr().err
+
+
+def test_recording_selection_and_ground_truth_rate(tmp_path: Path) -> None:
+    """--record groups choose the topics; the ground truth at output.rate / k is every k-th true sample."""
+    scene = load_scene("paper", ["encoder.rate=400"])
+    lean = offline.Recording(groups=("encoder", "ground_truth"), ground_truth_rate=100.0)
+    offline.simulate_to_bag(scene, 5, 3.0, tmp_path / "lean", chunk_duration=0.7, simulator_factory=FakeSimulator,
+                            record=lean)
+    offline.simulate_to_bag(scene, 5, 3.0, tmp_path / "enc", simulator_factory=FakeSimulator,
+                            record=offline.Recording(groups=("encoder",)))
+    truth = FakeSimulator(scene, 5).run(3.0)
+    every10 = np.flatnonzero(np.rint(truth.t * 1000).astype(int) % 10 == 0)
+    with BagReader(tmp_path / "lean") as bag:
+        assert set(bag.topics) == {T.SCENE, T.MOTOR_COMMAND, T.ENCODER, T.GT_JOINTS, T.GT_FRICTION}
+        gt = bag.read_all(T.GT_JOINTS)
+        assert np.array_equal(gt["t_ns"], np.rint(truth.t[every10] * 1e9).astype(np.int64))
+        assert np.array_equal(gt["position"][:, 2], truth.phi[every10])
+        assert np.array_equal(bag.read_all(T.GT_FRICTION)["effort"][:, 1], truth.tau_s[every10])
+        expect = EncoderModel(scene.encoder, 5).push(truth.t, truth.theta_d, truth.phi, truth.omega_d, truth.v)
+        assert np.array_equal(bag.read_all(T.ENCODER)["position"][:, 1], expect.phi)  # encoder: all samples
+        assert bag.metadata["custom_data"]["shear_cell.ground_truth_rate"] == "100.0"
+    with BagReader(tmp_path / "enc") as bag:
+        assert set(bag.topics) == {T.SCENE, T.MOTOR_COMMAND, T.ENCODER}
+        assert bag.scene == scene and bag.seed == 5
+
+
+def test_cli_default_seed_is_recorded(tmp_path: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    monkeypatch.setattr(offline, "_default_factory", FakeSimulator)
+    assert main(["simulate", "paper", "--duration", "1", "--out", str(tmp_path / "bag"), "--no-progress"]) == 0
+    with BagReader(tmp_path / "bag") as bag:
+        assert bag.seed == offline.DEFAULT_SEED == 0
+        assert set(bag.topics) == {T.SCENE, T.MOTOR_COMMAND, T.ENCODER, T.GT_JOINTS, T.GT_FRICTION}  # the default
+
+
+def test_progress_lines_when_not_a_terminal(monkeypatch: pytest.MonkeyPatch) -> None:
+    import io
+
+    from shear_cell import progress
+
+    now = [100.0]
+    monkeypatch.setattr(progress.time, "monotonic", lambda: now[0])
+    stream = io.StringIO()  # a log file: no bar, a line every log_interval seconds of wall time
+    with progress.Progress(200.0, "simulate", unit="s", stream=stream, log_interval=5.0) as bar:
+        bar.update(10.0)
+        assert stream.getvalue() == ""
+        now[0] += 5.0
+        bar.update(50.0)
+        now[0] += 1.0
+        bar.update(60.0)
+        now[0] += 5.0
+        bar.update(150.0)
+    lines = stream.getvalue().splitlines()
+    assert lines == ["simulate: 25.0% (50/200 s) after 5 s, eta 15 s",
+                     "simulate: 75.0% (150/200 s) after 11 s, eta 4 s",
+                     "simulate: done (150/200 s) after 11 s"]
+    assert "\r" not in stream.getvalue()
+
+
+def test_bag_is_readable_by_the_mcap_library(tmp_path: Path) -> None:
+    """zstd chunks, summary and the rosbag2 metadata record as the mcap library (Foxglove) reads them."""
+    reader_mod = pytest.importorskip("mcap.reader")
+    pytest.importorskip("zstandard")
+    scene = load_scene("paper")
+    offline.simulate_to_bag(scene, 2, 8.0, tmp_path / "bag", simulator_factory=FakeSimulator,
+                            record=offline.RECORD_ALL)
+    with BagReader(tmp_path / "bag") as bag:
+        ours = {t: bag.read_all(t)["log_t_ns"].tolist() for t in bag.topics}
+    with open(tmp_path / "bag" / "bag.mcap", "rb") as fh:
+        reader = reader_mod.make_reader(fh, validate_crcs=True)
+        summary = reader.get_summary()
+        assert {c.compression for c in summary.chunk_indexes} == {"zstd"}
+        theirs: dict[str, list[int]] = {}
+        for _, channel, message in reader.iter_messages(log_time_order=True):
+            theirs.setdefault(channel.topic, []).append(message.log_time)
+        assert [m.name for m in reader.iter_metadata()] == ["rosbag2"]
+    assert theirs == ours and summary.statistics.message_count == sum(map(len, ours.values()))
+
+
+def test_slow_chunks_are_shortened_without_changing_the_record() -> None:
+    """The real simulator in chunks shortened by wall time (as for a slow scene) gives the same samples."""
+    from shear_cell.plate.simulator import Simulator
+
+    scene = load_scene("paper", ["encoder.jitter=1e-5"])
+
+    def run(wall_target: float | None) -> tuple[list[float], np.ndarray, np.ndarray]:
+        chunks = list(offline._run_chunks(Simulator(scene, 4), EncoderModel(scene.encoder, 4), 3.0, 1.0,
+                                          wall_target=wall_target))
+        ends = [t for t, _, _ in chunks]
+        gt = np.concatenate([np.column_stack((g.t, g.phi, g.v, g.tau_s)) for _, g, _ in chunks])
+        enc = np.concatenate([np.column_stack((e.t, e.phi)) for _, _, e in chunks])
+        return ends, gt, enc
+
+    ends_a, gt_a, enc_a = run(None)
+    ends_b, gt_b, enc_b = run(1e-9)  # every chunk "too slow": down to 1 ms of simulated time
+    assert ends_a == [1.0, 2.0, 3.0] and len(ends_b) > 100 and ends_b[-1] == 3.0
+    assert np.array_equal(gt_a, gt_b) and np.array_equal(enc_a, enc_b)

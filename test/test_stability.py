@@ -1,18 +1,25 @@
 """Hard cases stay stable: finite values, v >= 0, no warnings; or dt refused.
 
 Run under ``-W error`` semantics (the module turns every warning into an
-error). Grid corners of physics.md: kappa 0.12..0.99, omega_D 1e-5..60,
-I 1e-4..1, gamma^2/(I kappa) up to 1e4, large D, a -> 0, dt up to T/4.
+error): the only warning allowed is the SceneWarning of a landscape that
+makes the reaction torque negative, and it must come exactly for the cases
+where the landscape's marginal law says so. Grid corners of physics.md:
+kappa 0.12..0.99, omega_D 1e-5..60, I 1e-4..1, gamma^2/(I kappa) up to 1e4,
+large D, a -> 0, dt up to T/4.
 """
 from __future__ import annotations
 
+import contextlib
 import math
 
 import numpy as np
 import pytest
+from scipy import stats
 
 from shear_cell.errors import ParameterError
 from shear_cell.plate import Simulator, max_dt
+from shear_cell.plate.friction import friction_torque
+from shear_cell.scenes.physics_checks import SceneWarning
 from shear_cell.scenes.spec import (
     DriveSpec,
     FrictionSpec,
@@ -51,6 +58,19 @@ def _scene(kappa, omega, inertia, fr, ls, scheme, dt):
     return sc, duration
 
 
+def _negative_torque_expected(fr: FrictionSpec, ls: LandscapeSpec) -> bool:
+    """More than 1 % of the plate angle with min tau_d + tau_s < 0, from the marginal law."""
+    if ls.law == "none" or ls.D == 0:
+        return False
+    floor = float(np.min(friction_torque(fr, np.linspace(0.0, 10.0, 200001))))
+    sd = math.sqrt(ls.D / ls.a)
+    if ls.law == "ou":
+        p = stats.norm.cdf(-floor / sd)
+    else:  # tau_s = theta (G - r), G ~ Gamma(r), theta = sd / sqrt(r)
+        p = stats.gamma(ls.shape).cdf(ls.shape - floor * math.sqrt(ls.shape) / sd)
+    return bool(p > 0.01)
+
+
 @pytest.mark.parametrize("case", range(len(CASES)))
 @pytest.mark.parametrize("scheme", ["euler", "rk2", "rk4"])
 def test_hard_cases(case, scheme):
@@ -61,10 +81,14 @@ def test_hard_cases(case, scheme):
     for dt in (period / 4, period / 20, bound):
         sc, duration = _scene(kappa, omega, inertia, fr, ls, scheme, dt)
         if dt > bound:
-            with pytest.raises(ParameterError, match="integrator.dt"):
+            with pytest.raises(ParameterError, match=r"integrator\.dt"):
                 Simulator(sc, seed=1)
             continue
-        gt = Simulator(sc, seed=1).run(duration)
+        warns = pytest.warns(SceneWarning, match=r"negative on about") if _negative_torque_expected(fr, ls) \
+            else contextlib.nullcontext()
+        with warns:
+            sim = Simulator(sc, seed=1)
+        gt = sim.run(duration)
         for name in ("t", "theta_d", "stretch", "phi", "omega_d", "v", "tau_d", "tau_s"):
             assert np.all(np.isfinite(getattr(gt, name))), name
         assert np.all(gt.v >= 0.0)

@@ -1,5 +1,7 @@
 """The running graph publishes and subscribes exactly what msg_docs/topics.yaml lists,
-with the listed types and QoS (introspected through the ROS graph API on a live bringup).
+with the listed types and QoS (introspected through the ROS graph API on a live bringup),
+every name resolved under the cell's namespace (the bringup runs under one: /clock
+remapped into it, /diagnostics global).
 
 Remote endpoints are discovered with their reliability and durability; history depth
 is not part of DDS discovery (reported as 0/unknown), so depth is checked where it is
@@ -16,7 +18,8 @@ from pathlib import Path
 
 import pytest
 
-from shear_cell.nodes.contract import NODE_NAMES, load_contract
+from shear_cell.graph import NODE_NAMES
+from shear_cell.recording import topics
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -24,21 +27,28 @@ ROOT = Path(__file__).resolve().parents[1]
 def test_qos_profiles_are_built_from_the_contract():
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, ReliabilityPolicy
 
-    from shear_cell.nodes.common import qos_profile
-    c = load_contract()
-    for name, spec in c["qos_profiles"].items():
+    from shear_cell.nodes.io import qos_profile
+    for name, spec in topics.qos_profiles().items():
         q = qos_profile(name)
-        assert q.depth == spec["depth"]
+        assert q.depth == spec.depth
         assert q.reliability == {"reliable": ReliabilityPolicy.RELIABLE,
-                                 "best_effort": ReliabilityPolicy.BEST_EFFORT}[spec["reliability"]]
+                                 "best_effort": ReliabilityPolicy.BEST_EFFORT}[spec.reliability]
         assert q.durability == {"volatile": DurabilityPolicy.VOLATILE,
-                                "transient_local": DurabilityPolicy.TRANSIENT_LOCAL}[spec["durability"]]
+                                "transient_local": DurabilityPolicy.TRANSIENT_LOCAL}[spec.durability]
         assert q.history == HistoryPolicy.KEEP_LAST
+
+
+NS = "/contract_cell"
+
+
+def resolved(spec: topics.TopicSpec) -> str:
+    """The name a node of the cell uses: resolved under NS, /clock remapped into it (graph.plan)."""
+    return f"{NS}/clock" if spec.name == "/clock" else spec.resolved(NS)
 
 
 @pytest.fixture(scope="module")
 def graph(tmp_path_factory):
-    """A live bringup (long duration, interrupted when the test is done) and a probe node."""
+    """A live bringup under NS (long duration, interrupted when the test is done) and a probe node."""
     import rclpy
     from rclpy.executors import SingleThreadedExecutor
     from rclpy.qos import QoSProfile, ReliabilityPolicy
@@ -48,7 +58,8 @@ def graph(tmp_path_factory):
     env = dict(os.environ, ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_LOG_DIR=str(tmp / "ros_log"),
                PYTHONPATH=os.pathsep.join([str(ROOT)] + [p for p in [os.environ.get("PYTHONPATH")] if p]))
     proc = subprocess.Popen([sys.executable, "-m", "shear_cell", "bringup", "--scene", "sliding",
-                             "--duration", "600", "--domain-id", str(domain), "--bag", str(tmp / "bag")],
+                             "--duration", "600", "--domain-id", str(domain), "--bag", str(tmp / "bag"),
+                             "--namespace", NS],
                             env=env, cwd=tmp, text=True, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     ctx = rclpy.Context()
@@ -57,7 +68,7 @@ def graph(tmp_path_factory):
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
     t = [-1.0]
-    node.create_subscription(Clock, "/clock", lambda m: t.__setitem__(0, m.clock.sec + 1e-9 * m.clock.nanosec),
+    node.create_subscription(Clock, f"{NS}/clock", lambda m: t.__setitem__(0, m.clock.sec + 1e-9 * m.clock.nanosec),
                              QoSProfile(depth=1, reliability=ReliabilityPolicy.BEST_EFFORT))
     end = time.monotonic() + 180
     while t[0] < 1.0 and time.monotonic() < end and proc.poll() is None:
@@ -78,38 +89,37 @@ def _ours(names_types, infrastructure):
 
 
 def test_nodes_publish_and_subscribe_exactly_the_contract(graph):
-    c = load_contract()
-    infra = set(c["infrastructure_topics"])
+    infra = set(topics.infrastructure_topics())
     for name in NODE_NAMES:
-        want_pub = {(t, s["type"]) for t, s in c["topics"].items() if name in s["producers"]}
-        want_sub = {(t, s["type"]) for t, s in c["topics"].items() if name in s["consumers"]}
-        got_pub = _ours(graph.get_publisher_names_and_types_by_node(name, "/"), infra)
-        got_sub = _ours(graph.get_subscriber_names_and_types_by_node(name, "/"), infra)
+        want_pub = {(resolved(s), s.type) for s in topics.topics().values() if name in s.producers}
+        want_sub = {(resolved(s), s.type) for s in topics.topics().values() if name in s.consumers}
+        got_pub = _ours(graph.get_publisher_names_and_types_by_node(name, NS), infra)
+        got_sub = _ours(graph.get_subscriber_names_and_types_by_node(name, NS), infra)
         assert got_pub == want_pub, (name, got_pub ^ want_pub)
         assert got_sub == want_sub, (name, got_sub ^ want_sub)
 
 
 def test_endpoints_use_the_contract_qos(graph):
     from rclpy.qos import DurabilityPolicy, ReliabilityPolicy
-    c = load_contract()
+    profiles = topics.qos_profiles()
     rel = {"reliable": ReliabilityPolicy.RELIABLE, "best_effort": ReliabilityPolicy.BEST_EFFORT}
     dur = {"volatile": DurabilityPolicy.VOLATILE, "transient_local": DurabilityPolicy.TRANSIENT_LOCAL}
     checked = 0
-    for topic, spec in c["topics"].items():
+    for spec in topics.topics().values():
+        topic = resolved(spec)
         for role, infos, allowed in (
-                ("producers", graph.get_publishers_info_by_topic(topic), [spec["qos"]]),
-                ("consumers", graph.get_subscriptions_info_by_topic(topic),
-                 spec.get("subscriber_qos", [spec["qos"]]))):
+                ("producers", graph.get_publishers_info_by_topic(topic), [spec.qos]),
+                ("consumers", graph.get_subscriptions_info_by_topic(topic), list(spec.subscriber_qos))):
             for info in infos:
-                if info.node_name not in NODE_NAMES:
+                if info.node_name not in NODE_NAMES or info.node_namespace != NS:
                     continue
-                assert info.topic_type == spec["type"], (topic, info.node_name)
-                assert info.node_name in spec[role], (topic, role, info.node_name)
+                assert info.topic_type == spec.type, (topic, info.node_name)
+                assert info.node_name in getattr(spec, role), (topic, role, info.node_name)
                 q = info.qos_profile
                 ok = [p for p in allowed
-                      if q.reliability == rel[c["qos_profiles"][p]["reliability"]]
-                      and q.durability == dur[c["qos_profiles"][p]["durability"]]
-                      and q.depth in (0, c["qos_profiles"][p]["depth"])]
+                      if q.reliability == rel[profiles[p].reliability]
+                      and q.durability == dur[profiles[p].durability]
+                      and q.depth in (0, profiles[p].depth)]
                 assert ok, (topic, role, info.node_name, q)
                 checked += 1
     assert checked >= 40

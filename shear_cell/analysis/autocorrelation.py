@@ -29,7 +29,8 @@ def autocorrelation(x: np.ndarray, *, max_lag: int) -> np.ndarray:
     c /= (x.size - np.arange(max_lag + 1))
     if c[0] <= 0:
         raise AnalysisError("autocorrelation: the series is constant")
-    return c / c[0]
+    out: np.ndarray = c / c[0]
+    return out
 
 
 class StreamingAutocovariance:
@@ -83,7 +84,8 @@ class StreamingAutocovariance:
         tail_c = np.concatenate([[0.0], np.cumsum(tail_rev)])[np.minimum(k, tail_rev.size)]
         # sum_{i<n-k} x_i = S - (last k) ; sum_{i>=k} x_i = S - (first k)
         cov = (self._lag[: L + 1] - m * ((self._sum - tail_c) + (self._sum - head_c)) + (n - k) * m * m) / (n - k)
-        return cov / cov[0]
+        out: np.ndarray = cov / cov[0]
+        return out
 
 
 @dataclass(frozen=True)
@@ -99,11 +101,16 @@ class AutocorrelationFit:
     phi_c : float
         Correlation angle (rad).
     phi_c_err : float
-        Standard error of phi_c from the fit covariance (rad).
+        Standard error of phi_c from the fit covariance (rad; it ignores the
+        correlation between lags: not an uncertainty of the record).
     amplitude : float
         A (1 for a pure exponential; < 1 with a faster initial decay).
     fit_range : tuple of float
         Lags used (rad).
+    bound : bool
+        True when the autocorrelation falls below ``min_acf`` within 3 lags:
+        no fit, ``phi_c`` is the upper bound lag / ln(1 / min_acf) of an
+        exponential that drops that fast.
     """
 
     lags: np.ndarray
@@ -112,6 +119,7 @@ class AutocorrelationFit:
     phi_c_err: float
     amplitude: float
     fit_range: tuple[float, float]
+    bound: bool = False
 
 
 def fit_exponential_decay(lags: np.ndarray, acf: np.ndarray, *, min_lag: float = 0.0,

@@ -5,8 +5,8 @@ is consistent for the true torque and velocity on the angle grid, but the
 analysis feeds it the torque estimator's output: angles quantized by the
 encoder and smoothed in *time* by the Savitzky-Golay window, so tau and v
 at a grid point are averages over an angle that varies with the velocity.
-That error is not modelled, and it biases the fit (``recovery`` scene,
-8000 s, 3 seeds: gamma +5 %, D -8 %; bench/recovery.py).
+That error is not modelled, and it biases the fit (measured sizes:
+bench/README.md, ``recovery.py``).
 
 The correction is a parametric bootstrap (Efron & Tibshirani, *An
 Introduction to the Bootstrap*, ch. 10) with a paired control: simulate the
@@ -16,15 +16,19 @@ encoder angles through the same estimator and likelihood (theta_enc), and
 from its ground-truth torque and velocity (theta_true). Both fits see the
 same landscape realization, so their difference is the estimator's bias at
 theta_hat with the landscape's statistical error cancelled (the plain
-bootstrap difference theta_enc - theta_hat carries it in full and doubled
-the spread of gamma over seeds). Subtracting it:
+bootstrap difference theta_enc - theta_hat carries it in full). Subtracting it:
 
     theta_corrected = theta_hat - (theta_enc - theta_true)          (tau0)
     theta_corrected = theta_hat * theta_true / theta_enc           (gamma, omega0, D, a: > 0, corrected in log)
 
-What is not corrected is the likelihood's own bias on exact data (the
-ground-truth test: about 1 %). The standard errors are those of the data
-fit; the correction's own noise is small (paired) and not added.
+What is not corrected is the likelihood's own bias on exact data. The
+standard errors are those of the data fit (rescaled with the corrected
+value); the correction's own noise is small (paired) and not added (its
+effect on coverage is measured by bench/bench_calibration.py).
+
+The simulation is passed in (``simulate``, e.g.
+``shear_cell.offline.simulate_encoder``), so the analysis does not import
+the simulator.
 
 Needs the generative model: the bag's scene (spring, inertia, drive, encoder
 resolution, rate and jitter, integrator). A bag without a scene, or a scene
@@ -34,22 +38,62 @@ corrected (the pipeline says so in the notes).
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
+from collections.abc import Callable, Iterable, Iterator
 from dataclasses import dataclass, replace
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 
 from shear_cell.analysis.friction_fit import LikelihoodFit, fit_friction_likelihood
-from shear_cell.analysis.options import AnalysisOptions
 from shear_cell.errors import AnalysisError, ParameterError
 from shear_cell.estimator.resample import StreamingAngleResampler
-from shear_cell.offline import simulate_encoder
 from shear_cell.scenes import validate_scene
 from shear_cell.scenes.spec import Scene
 
 __all__ = ["CORRECTED", "MAX_BIAS_FACTOR", "MAX_TAU0_BIAS", "BiasCorrection", "BootstrapCorrector",
-           "bootstrap_seed", "correct", "corrector_for", "fitted_scene"]
+           "CorrectionOptions", "Simulate", "bootstrap_seed", "correct", "corrector_for", "fitted_scene"]
+
+
+class _Truth(Protocol):
+    """What the bootstrap reads of a ground-truth chunk (``shear_cell.plate.simulator.GroundTruth``)."""
+
+    @property
+    def t(self) -> np.ndarray: ...
+    @property
+    def phi(self) -> np.ndarray: ...
+    @property
+    def v(self) -> np.ndarray: ...
+    @property
+    def tau(self) -> np.ndarray: ...
+
+
+class _Samples(Protocol):
+    """What the bootstrap reads of an encoder chunk (``shear_cell.encoder.model.EncoderSamples``)."""
+
+    @property
+    def t(self) -> np.ndarray: ...
+    @property
+    def theta_d(self) -> np.ndarray: ...
+    @property
+    def phi(self) -> np.ndarray: ...
+
+
+class CorrectionOptions(Protocol):
+    """The options :func:`corrector_for` reads (``shear_cell.analysis.stages.friction.FrictionOptions``)."""
+
+    @property
+    def friction_bias_correction(self) -> str: ...
+    @property
+    def bootstrap_seed(self) -> int | None: ...
+    @property
+    def bootstrap_factor(self) -> float: ...
+    @property
+    def bootstrap_iterations(self) -> int: ...
+
+
+#: ``simulate(scene, seed, duration)`` -> chunks (ground truth, encoder samples), e.g.
+#: ``shear_cell.offline.simulate_encoder``
+Simulate = Callable[[Scene, int, float], Iterable[tuple[Any, Any]]]
 
 #: Parameters corrected, and whether each is corrected in log (positive parameters) or linearly.
 CORRECTED: dict[str, bool] = {"tau0": False, "gamma": True, "omega0": True, "D": True, "a": True}
@@ -119,16 +163,19 @@ def bootstrap_seed(data_seed: int | None, requested: int | None = None) -> int:
     return seed + 1 if seed == base else seed
 
 
-def corrector_for(scene: Scene | None, data_seed: int | None,
-                  options: AnalysisOptions) -> BootstrapCorrector | None:
+def corrector_for(scene: Scene | None, data_seed: int | None, options: CorrectionOptions,
+                  simulate: Simulate | None) -> BootstrapCorrector | None:
     """The corrector that ``options`` ask for on a record of ``scene`` made with ``data_seed``.
 
-    None when ``options.friction_bias_correction`` is ``none`` or there is no scene to simulate.
+    ``simulate(scene, seed, duration)`` yields (ground truth, encoder samples)
+    chunks (``shear_cell.offline.simulate_encoder``). None when
+    ``options.friction_bias_correction`` is ``none``, or there is no scene or
+    no simulator.
     """
-    if options.friction_bias_correction != "bootstrap" or scene is None:
+    if options.friction_bias_correction != "bootstrap" or scene is None or simulate is None:
         return None
     return BootstrapCorrector(scene, bootstrap_seed(data_seed, options.bootstrap_seed), options.bootstrap_factor,
-                              options.bootstrap_iterations)
+                              options.bootstrap_iterations, simulate=simulate)
 
 
 def fitted_scene(scene: Scene, values: dict[str, float]) -> Scene:
@@ -199,9 +246,13 @@ class BootstrapCorrector:
         1: the bias is evaluated at the fitted values. n > 1: evaluated again
         at the previous corrected values (same seed each time), for a bias
         that depends on the parameters; each iteration is one more simulation.
+    simulate : callable
+        ``simulate(scene, seed, duration)`` -> iterable of (ground truth,
+        encoder samples) chunks, e.g. ``shear_cell.offline.simulate_encoder``.
     """
 
-    def __init__(self, scene: Scene, seed: int, factor: float = 1.0, iterations: int = 1) -> None:
+    def __init__(self, scene: Scene, seed: int, factor: float = 1.0, iterations: int = 1, *,
+                 simulate: Simulate) -> None:
         if not (math.isfinite(factor) and factor >= 1.0):
             raise ParameterError("analysis.bootstrap_factor", factor, "a length ratio >= 1")
         if not (isinstance(iterations, int) and iterations >= 1):
@@ -210,9 +261,11 @@ class BootstrapCorrector:
         self.seed = int(seed)
         self.factor = float(factor)
         self.iterations = iterations
+        self.simulate = simulate
 
     def paired_fits(self, values: dict[str, float], fit: LikelihoodFit, duration: float,
-                    analyse: Any) -> tuple[dict[str, float], dict[str, float]]:
+                    analyse: Callable[[Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]], LikelihoodFit]
+                    ) -> tuple[dict[str, float], dict[str, float]]:
         """Simulate the scene at ``values`` for ``duration`` s; return (encoder fit, ground-truth fit) values."""
         scene = fitted_scene(self.scene, values)
         grid = StreamingAngleResampler(fit.step, 2)
@@ -220,20 +273,24 @@ class BootstrapCorrector:
         true_v: list[np.ndarray] = []
 
         def chunks() -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-            for gt, s in simulate_encoder(scene, self.seed, duration):
+            chunk: tuple[_Truth, _Samples]
+            for chunk in self.simulate(scene, self.seed, duration):
+                gt, s = chunk
                 g = grid.push(gt.phi, gt.t, gt.tau, gt.v)
                 true_tau.append(g.values[0])
                 true_v.append(g.values[1])
                 yield s.t, s.theta_d, s.phi
 
         star = analyse(chunks())
-        n = int(round(star.angle_span / fit.step)) + 1      # the same stretch of plate angle as the encoder fit
+        n = round(star.angle_span / fit.step) + 1      # the same stretch of plate angle as the encoder fit
         truth = fit_friction_likelihood(np.concatenate(true_tau)[:n], np.concatenate(true_v)[:n], step=fit.step,
                                         inertia=scene.plate.inertia, velocity_threshold=fit.velocity_threshold,
                                         start=values, noise=False, errors=False)
         return {k: float(getattr(star, k)) for k in CORRECTED}, {k: float(getattr(truth, k)) for k in CORRECTED}
 
-    def __call__(self, fit: LikelihoodFit, duration: float, analyse: Any) -> BiasCorrection:
+    def __call__(self, fit: LikelihoodFit, duration: float,
+                 analyse: Callable[[Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]], LikelihoodFit]
+                 ) -> BiasCorrection:
         """Correct ``fit`` (of a record ``duration`` s long).
 
         ``analyse(chunks) -> LikelihoodFit`` runs the same analysis

@@ -19,9 +19,9 @@ Two estimators:
     grid step (energy balance I v dv = (kappa stretch - tau) dphi), so
     tau_i -> tau_s,i has the Jacobian 1 + gamma g'(v) h / (2 I v), with
     g'(v) = (v - omega0)/(v + omega0) (trapezoid rule over the step).
-    Without this term the fit is biased (``recovery`` scene, true torque
-    and velocity, 40 rad: gamma -15 %, omega0 +32 %): it is the
-    Ito/Stratonovich difference of regressing torque increments on velocity
+    Without this term the fit is biased even on the true torque and
+    velocity (test_analysis_recovery: omega0 well above the truth): it is
+    the Ito/Stratonovich difference of regressing torque increments on velocity
     increments that the landscape itself drives, and the reason why a
     Kalman likelihood without it does not give gamma back even when fed
     the true torque and velocity;
@@ -31,34 +31,35 @@ Two estimators:
     are missing data (the filter predicts through them: a stick is one
     angle, the landscape is continuous across it).
 
-  The grid step must resolve the slips (``recovery``: slips of ~9 mrad,
-  h = 2e-4 rad; on a 1 mrad grid gamma comes out -20 % even from the true
-  data) and the Jacobian term is first order in h/(I v), so slow points
+  The grid step must resolve the slips (tens of points per slip: on a grid
+  as coarse as the slips gamma is biased even from the true data) and the
+  Jacobian term is first order in h/(I v), so slow points
   (v below the threshold) are left out.
 
-Measured on the ``recovery`` scene (bench/recovery.py, 8000 s = 40 rad, 3
-seeds): from the true torque and velocity tau0, gamma, omega0, D within
-about 1-2 %, a within its statistical error sqrt(2/(a L)) = 16 %; from
-encoder angles (quantized 3e-5 rad, 1 kHz, Savitzky-Golay window 51) gamma
-+5 %, omega0 +2 %, D -8 %. Not modelled: the estimator smooths tau and v
-in *time* over its window (about 1 mrad of angle at slip speeds, several
-grid points), so the estimated series is a smoothed AR(1) plus correlated,
-not white, noise. Smoothing alone (exact angles, window 51) gives gamma
--17 %, D -59 %; the white-noise term fitted to the quantization noise
-compensates most of it at window 51, not at 31 or 101. The pipeline
-removes the remaining bias by a parametric bootstrap of the bag's scene at
-the fitted parameters (:mod:`shear_cell.analysis.bootstrap`); a
-state-space model of the raw encoder angles in time (state phi, v, tau_s)
-would be the alternative, and is not implemented.
+Not modelled: the estimator smooths tau and v in *time* over its window
+(about 1 mrad of angle at slip speeds, several grid points), so the
+estimated series is a smoothed AR(1) plus correlated, not white, noise; the
+white-noise term fitted to the quantization noise compensates part of it.
+The pipeline removes the remaining bias by a parametric bootstrap of the
+bag's scene at the fitted parameters (:mod:`shear_cell.analysis.bootstrap`);
+measured biases with and without it: bench/README.md (``recovery.py``).
+
+Standard errors: with ``block_index`` (the plate-angle block of each grid
+point) the Huber sandwich H^-1 J H^-1, J summed over the blocks' score
+contributions (robust to the unmodelled smoothing and to a misspecified
+noise model), never below the inverse observed information H^-1 (with few
+blocks the sandwich scatters low); without blocks H^-1 alone.
 """
 from __future__ import annotations
 
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 from numba import njit
 from scipy.optimize import curve_fit, minimize
 
+from shear_cell.analysis.uncertainty import sandwich_covariance
 from shear_cell.errors import AnalysisError, ParameterError
 
 __all__ = [
@@ -68,6 +69,7 @@ __all__ = [
     "VelocityBins",
     "fit_friction",
     "fit_friction_likelihood",
+    "likelihood_errors",
     "likelihood_nll",
     "log_friction",
     "velocity_bins",
@@ -222,8 +224,17 @@ class FrictionFit:
         return log_friction(np.maximum(np.asarray(v, dtype=float), 0.0), self.tau0, self.gamma, self.omega0)
 
 
-def fit_friction(bins: VelocityBins, *, weighted: bool = True) -> FrictionFit:
+def fit_friction(bins: VelocityBins, *, weighted: bool = True,
+                 start: tuple[float, float, float] | None = None) -> FrictionFit:
     """Fit (tau0, gamma, omega0) of the log law to binned means.
+
+    Parameters
+    ----------
+    bins : VelocityBins
+    weighted : bool
+        Weigh each bin by its standard error.
+    start : (tau0, gamma, omega0), optional
+        Starting values (default: from the bins).
 
     Raises
     ------
@@ -234,35 +245,70 @@ def fit_friction(bins: VelocityBins, *, weighted: bool = True) -> FrictionFit:
         raise AnalysisError(f"friction fit: {bins.v_mean.size} velocity bins, need >= 4 (too few slip samples?)")
     v, y = bins.v_mean, bins.tau_mean
     sigma = np.where(bins.tau_sem > 0, bins.tau_sem, np.max(bins.tau_sem) or 1.0) if weighted else None
-    i_min = int(np.argmin(y))
-    w0 = float(max(v[i_min], v[v > 0].min() if np.any(v > 0) else 1e-3))
-    slope = float(np.polyfit(v[v > 2 * w0], y[v > 2 * w0], 1)[0]) if np.count_nonzero(v > 2 * w0) >= 2 else 1.0
-    p0 = (float(y[0]), max(slope, 1e-6), w0)
+    if start is None:
+        i_min = int(np.argmin(y))
+        w0 = float(max(v[i_min], v[v > 0].min() if np.any(v > 0) else 1e-3))
+        fast = v > 2 * w0
+        slope = float(np.polyfit(v[fast], y[fast], 1)[0]) if np.count_nonzero(fast) >= 2 else 1.0
+        start = (float(y[0]), max(slope, 1e-6), w0)
     try:
-        popt, pcov = curve_fit(log_friction, v, y, p0=p0, sigma=sigma, absolute_sigma=False,
-                               bounds=([-np.inf, 0.0, 1e-12], [np.inf, np.inf, np.inf]), maxfev=20000)
-    except (RuntimeError, ValueError) as err:
-        raise AnalysisError(f"friction fit did not converge: {err}") from err
-    err = np.sqrt(np.abs(np.diag(pcov)))
+        popt, pcov = curve_fit(log_friction, v, y, p0=start, sigma=sigma, absolute_sigma=False,
+                               bounds=([-np.inf, 0.0, 1e-12], [np.inf, np.inf, np.inf]), maxfev=CURVE_FIT_MAXFEV)
+    except (RuntimeError, ValueError) as exc:
+        raise AnalysisError(f"friction fit did not converge: {exc}") from exc
+    se = np.sqrt(np.abs(np.diag(pcov)))
     resolved = bool(popt[2] < v.max())
-    return FrictionFit(float(popt[0]), float(popt[1]), float(popt[2]), float(err[0]), float(err[1]),
-                       float(err[2]), bins, resolved)
+    return FrictionFit(float(popt[0]), float(popt[1]), float(popt[2]), float(se[0]), float(se[1]),
+                       float(se[2]), bins, resolved)
+
+
+#: curve_fit evaluations of the binned fit, at most
+CURVE_FIT_MAXFEV = 20_000
+#: the likelihood is refused below this many observed grid points
+MIN_OBSERVED = 200
+#: value of the negative log-likelihood outside the parameter domain (nats)
+INVALID_NLL = 1e300
+#: restarted Nelder-Mead: at most this many simplex runs, until one gains less than RESTART_GAIN nats
+SIMPLEX_RESTARTS = 8
+RESTART_GAIN = 1e-4
+#: Nelder-Mead tolerances (fit coordinates, nats) and evaluation cap per run
+SIMPLEX_XATOL = 1e-8
+SIMPLEX_FATOL = 1e-5
+SIMPLEX_MAXITER = 6000
+#: initial simplex: SIMPLEX_REL_SCALE x |x| + SIMPLEX_REL_SCALE per coordinate (tau0: that fraction of the
+#: residual std; gamma: GAMMA_SIMPLEX_SCALE x gamma + 1e-3); the first restart shrinks it by SIMPLEX_SHRINK
+SIMPLEX_REL_SCALE = 0.05
+GAMMA_SIMPLEX_SCALE = 0.2
+SIMPLEX_SHRINK = 0.3
+#: Newton steps from the simplex optimum (finite-difference Hessian)
+NEWTON_POLISH_STEPS = 2
+#: finite-difference steps in the fit coordinates: relative FD_REL (at least FD_MIN); tau0 relative FD_TAU0_REL
+#: (at least FD_TAU0_MIN N m); gamma at least FD_GAMMA_MIN N m s/rad
+FD_REL = 1e-3
+FD_MIN = 1e-6
+FD_TAU0_REL = 1e-5
+FD_TAU0_MIN = 1e-9
+FD_GAMMA_MIN = 1e-7
 
 
 @njit(cache=True, error_model="numpy")
-def _kalman_nll(tau: np.ndarray, v: np.ndarray, obs: np.ndarray, h: float, tau0: float, gamma: float,
-                omega0: float, a: float, D: float, R: float, inertia: float, jacobian: bool) -> float:
+def _kalman(tau: np.ndarray, v: np.ndarray, obs: np.ndarray, h: float, tau0: float, gamma: float,
+            omega0: float, a: float, D: float, R: float, inertia: float, jacobian: bool,
+            terms: np.ndarray, store: bool) -> float:
+    """Negative log-likelihood (nats); with ``store`` each observed point's contribution goes to ``terms``."""
     if not (omega0 > 0.0 and a > 0.0 and D > 0.0 and R >= 0.0):
-        return 1e300
+        return INVALID_NLL
     rho = np.exp(-a * h)
     var0 = D / a
     q = var0 * (1.0 - rho * rho)
     if not q > 0.0:
-        return 1e300
+        return INVALID_NLL
     m = 0.0
     P = var0
     nll = 0.0
     for k in range(tau.size):
+        if store:
+            terms[k] = 0.0
         if k > 0:
             m = rho * m
             P = rho * rho * P + q
@@ -270,22 +316,28 @@ def _kalman_nll(tau: np.ndarray, v: np.ndarray, obs: np.ndarray, h: float, tau0:
             vk = v[k]
             r = tau[k] - (tau0 + gamma * (vk - 2.0 * omega0 * np.log1p(vk / omega0))) - m
             S = P + R
-            nll += 0.5 * (np.log(2.0 * np.pi * S) + r * r / S)
+            c = 0.5 * (np.log(2.0 * np.pi * S) + r * r / S)
             if jacobian and inertia > 0.0:
                 vp = v[k - 1]
                 J = 1.0 + gamma * (vp - omega0) / (vp + omega0) * h / (2.0 * inertia * vp)
                 if J <= 0.0:
-                    return 1e300
+                    return INVALID_NLL
                 # full weight: the estimated torque and velocity obey the same energy balance, so the
                 # estimator noise moves v_k as the landscape does ((q / S) weighting, landscape only,
                 # measured worse on encoder data: gamma -8 %, omega0 +23 % instead of +4 %, +2 %)
-                nll -= np.log(J)
+                c -= np.log(J)
+            nll += c
+            if store:
+                terms[k] = c
             K = P / S
             m = m + K * r
             P = (1.0 - K) * P
     if not np.isfinite(nll):
-        return 1e300
+        return INVALID_NLL
     return nll
+
+
+_NO_TERMS = np.empty(0)
 
 
 def _selection(v: np.ndarray, velocity_threshold: float) -> np.ndarray:
@@ -303,8 +355,9 @@ def likelihood_nll(tau: np.ndarray, v: np.ndarray, *, step: float, inertia: floa
     likelihood, kept for comparison).
     """
     t, vv = _grid_arrays(tau, v, step)
-    return float(_kalman_nll(t, vv, _selection(vv, velocity_threshold), float(step), float(tau0), float(gamma),
-                             float(omega0), float(a), float(D), float(R), float(inertia), bool(jacobian)))
+    return float(_kalman(t, vv, _selection(vv, velocity_threshold), float(step), float(tau0), float(gamma),
+                         float(omega0), float(a), float(D), float(R), float(inertia), bool(jacobian), _NO_TERMS,
+                         False))
 
 
 def _grid_arrays(tau: np.ndarray, v: np.ndarray, step: float) -> tuple[np.ndarray, np.ndarray]:
@@ -335,7 +388,7 @@ class LikelihoodFit:
     noise_std : float
         Standard deviation of the white torque-estimator noise (N m).
     errors : dict
-        Standard error of each of the above (inverse observed information).
+        Standard error of each of the above (``err_method``).
     step : float
         Grid step (rad).
     velocity_threshold : float
@@ -347,6 +400,10 @@ class LikelihoodFit:
         about sqrt(2 / (a * angle_span)).
     nll : float
         Minimized negative log-likelihood (nats).
+    err_method : str
+        ``sandwich`` (block-summed scores), ``hessian`` (inverse observed information) or ``none``.
+    hessian_errors : dict
+        The inverse-information errors (for comparison with the sandwich).
     """
 
     tau0: float
@@ -361,6 +418,8 @@ class LikelihoodFit:
     n_observed: int
     angle_span: float
     nll: float
+    err_method: str = "hessian"
+    hessian_errors: dict[str, float] = field(default_factory=dict)
 
     def friction(self, bins: VelocityBins, omega0_resolved: bool = True) -> FrictionFit:
         """The friction part as a :class:`FrictionFit` (``method='likelihood'``), with ``bins`` for plots."""
@@ -372,9 +431,40 @@ class LikelihoodFit:
 _LIK_NAMES = ("tau0", "gamma", "omega0", "a", "D", "noise_std")
 
 
+class _Objective:
+    """The likelihood in fit coordinates x = (tau0, gamma, ln omega0, ln a, ln D[, ln noise_std])."""
+
+    def __init__(self, tau: np.ndarray, v: np.ndarray, obs: np.ndarray, h: float, inertia: float, noise: bool,
+                 jacobian: bool) -> None:
+        self.tau, self.v, self.obs, self.h = tau, v, obs, h
+        self.inertia, self.noise, self.jacobian = float(inertia), noise, jacobian
+
+    def params(self, x: np.ndarray) -> tuple[float, float, float, float, float, float]:
+        """(tau0, gamma, omega0, a, D, R) at x."""
+        R = float(np.exp(2 * x[5])) if self.noise else 0.0
+        return float(x[0]), float(x[1]), float(np.exp(x[2])), float(np.exp(x[3])), float(np.exp(x[4])), R
+
+    def __call__(self, x: np.ndarray) -> float:
+        t0, g, w0, a, D, R = self.params(x)
+        val = _kalman(self.tau, self.v, self.obs, self.h, t0, g, w0, a, D, R, self.inertia, self.jacobian,
+                      _NO_TERMS, False)
+        return float(val) if np.isfinite(val) else INVALID_NLL
+
+    def terms(self, x: np.ndarray) -> np.ndarray:
+        """Per-grid-point contributions to the negative log-likelihood at x (0 for missing points)."""
+        t0, g, w0, a, D, R = self.params(x)
+        out = np.zeros(self.tau.size)
+        val = _kalman(self.tau, self.v, self.obs, self.h, t0, g, w0, a, D, R, self.inertia, self.jacobian, out,
+                      True)
+        if not val < INVALID_NLL:
+            out[:] = np.nan
+        return out
+
+
 def fit_friction_likelihood(tau: np.ndarray, v: np.ndarray, *, step: float, inertia: float,
                             velocity_threshold: float, start: dict[str, float] | None = None,
-                            noise: bool = True, jacobian: bool = True, errors: bool = True) -> LikelihoodFit:
+                            noise: bool = True, jacobian: bool = True, errors: bool = True,
+                            block_index: np.ndarray | None = None) -> LikelihoodFit:
     """Maximum-likelihood (tau0, gamma, omega0, D, a) from torque and velocity on a uniform angle grid.
 
     Parameters
@@ -399,7 +489,10 @@ def fit_friction_likelihood(tau: np.ndarray, v: np.ndarray, *, step: float, iner
     jacobian : bool
         Include the velocity-sensitivity Jacobian (True; False is biased, for comparison).
     errors : bool
-        Compute standard errors from a finite-difference Hessian.
+        Compute standard errors (finite-difference Hessian; sandwich with ``block_index``).
+    block_index : array of int, optional
+        Plate-angle block of each grid point (>= 2 blocks): the errors become
+        the sandwich H^-1 J H^-1 with J from the per-block score sums.
 
     Returns
     -------
@@ -414,10 +507,86 @@ def fit_friction_likelihood(tau: np.ndarray, v: np.ndarray, *, step: float, iner
     h = float(step)
     obs = _selection(vv, velocity_threshold)
     n_obs = int(obs.sum())
-    if n_obs < 200:
+    if n_obs < MIN_OBSERVED:
         raise AnalysisError(f"friction likelihood: {n_obs} observed grid points (v > {velocity_threshold:.3g} rad/s), "
-                            "need >= 200")
+                            f"need >= {MIN_OBSERVED}")
+    if block_index is not None and np.asarray(block_index).shape != t.shape:
+        raise ParameterError("block_index", np.asarray(block_index).shape, f"one block per grid point ({t.size})")
+    s = _start(t, vv, obs, h, start)
+    f = _Objective(t, vv, obs, h, inertia, noise, jacobian)
+    x = np.array([s["tau0"], s["gamma"], np.log(s["omega0"]), np.log(s["a"]), np.log(s["D"]),
+                  np.log(max(s["noise_std"], 1e-30))])
+    if not noise:
+        x = x[:5]
+    if f(x) >= INVALID_NLL:
+        x[1] = 0.0
+    if f(x) >= INVALID_NLL:
+        raise AnalysisError("friction likelihood: no finite likelihood at the starting values")
+    x, fx = _minimize(f, x, s["var"])
+    x, fx = _newton_polish(f, x, fx)
+    t0, g, w0, a, D, R = f.params(x)
+    vals = {"tau0": t0, "gamma": g, "omega0": w0, "a": a, "D": D, "noise_std": float(np.sqrt(R))}
+    errs = {k: float("nan") for k in _LIK_NAMES}
+    hess_errs = dict(errs)
+    method = "none"
+    if errors:
+        errs, hess_errs, method = _errors(f, x, vals, noise, block_index)
+    span = float((t.size - 1) * h)
+    return LikelihoodFit(t0, g, w0, D, a, vals["noise_std"], errs, h, float(velocity_threshold), n_obs, span, fx,
+                         method, hess_errs)
+
+
+def likelihood_errors(fit: LikelihoodFit, tau: np.ndarray, v: np.ndarray, *, inertia: float,
+                      block_index: np.ndarray | None, noise: bool = True, jacobian: bool = True) -> LikelihoodFit:
+    """``fit`` with standard errors evaluated at its values on the grid data it was fitted to.
+
+    ``tau``, ``v`` and the options must be those of the fit; with
+    ``block_index`` (one plate-angle block per grid point) the errors are the
+    block sandwich, else the inverse observed information.
+    """
+    t, vv = _grid_arrays(tau, v, fit.step)
+    if block_index is not None and np.asarray(block_index).shape != t.shape:
+        raise ParameterError("block_index", np.asarray(block_index).shape, f"one block per grid point ({t.size})")
+    f = _Objective(t, vv, _selection(vv, fit.velocity_threshold), fit.step, inertia, noise, jacobian)
+    x = np.array([fit.tau0, fit.gamma, np.log(fit.omega0), np.log(fit.a), np.log(fit.D),
+                  np.log(max(fit.noise_std, 1e-300))])
+    if not noise:
+        x = x[:5]
+    vals = {k: float(getattr(fit, k)) for k in _LIK_NAMES}
+    errs, hess, method = _errors(f, x, vals, noise, block_index)
+    return replace(fit, errors=errs, hessian_errors=hess, err_method=method)
+
+
+def _errors(f: _Objective, x: np.ndarray, vals: dict[str, float], noise: bool,
+            block_index: np.ndarray | None) -> tuple[dict[str, float], dict[str, float], str]:
+    """(errors, inverse-information errors, method) at the optimum x."""
+    nan = {k: float("nan") for k in _LIK_NAMES}
+    _, H = _fd_hessian(f, x)
+    try:
+        hess = {**nan, **_errors_from(_inverse(H), x, vals, noise)}
+    except np.linalg.LinAlgError:
+        return nan, nan, "none"
+    if block_index is None or int(np.max(block_index)) < 1:
+        return dict(hess), hess, "hessian"
+    scores = _fd_scores(f, x)
+    ok = np.all(np.isfinite(scores), axis=1)
+    sb = np.array([np.bincount(block_index[ok], scores[ok, i], minlength=int(np.max(block_index)) + 1)
+                   for i in range(x.size)]).T
+    try:
+        sw = _errors_from(sandwich_covariance(H, sb), x, vals, noise)
+    except np.linalg.LinAlgError:
+        return dict(hess), hess, "hessian"
+    # the sandwich, never below the inverse information: with few blocks J is estimated from few score sums
+    # and scatters low; the information bound holds when the model does
+    return {**nan, **{k: max(v, hess.get(k, 0.0)) if np.isfinite(hess.get(k, np.nan)) else v
+                      for k, v in sw.items()}}, hess, "sandwich"
+
+
+def _start(t: np.ndarray, vv: np.ndarray, obs: np.ndarray, h: float,
+           start: dict[str, float] | None) -> dict[str, float]:
+    """Starting values (a least-squares tau_d, the residual variance) completed by ``start``."""
     s = dict(start or {})
+    n_obs = int(obs.sum())
     if not {"tau0", "gamma", "omega0"} <= s.keys():
         to, vo = t[obs], vv[obs]
         w0 = float(np.median(vo))
@@ -430,61 +599,39 @@ def fit_friction_likelihood(tau: np.ndarray, v: np.ndarray, *, step: float, iner
     var = float(np.var(t[obs] - log_friction(vv[obs], s["tau0"], s["gamma"], s["omega0"])))
     s.setdefault("a", 1.0 / max(100 * h, min(1.0, 0.1 * (n_obs * h))))
     s.setdefault("D", max(var, 1e-30) * s["a"])
-    s.setdefault("noise_std", np.sqrt(max(var, 1e-30)) * 0.03)
+    s.setdefault("noise_std", float(np.sqrt(max(var, 1e-30)) * 0.03))
+    s["var"] = var
+    return s
 
-    def unpack(x: np.ndarray) -> tuple[float, ...]:
-        R = float(np.exp(2 * x[5])) if noise else 0.0
-        return float(x[0]), float(x[1]), float(np.exp(x[2])), float(np.exp(x[3])), float(np.exp(x[4])), R
 
-    def f(x: np.ndarray) -> float:
-        t0, g, w0, a, D, R = unpack(x)
-        val = _kalman_nll(t, vv, obs, h, t0, g, w0, a, D, R, float(inertia), bool(jacobian))
-        return float(val) if np.isfinite(val) else 1e300
-
-    x = np.array([s["tau0"], s["gamma"], np.log(s["omega0"]), np.log(s["a"]), np.log(s["D"]),
-                  np.log(max(s["noise_std"], 1e-30))])
-    if f(x) >= 1e299:
-        x[1] = 0.0
-    if f(x) >= 1e299:
-        raise AnalysisError("friction likelihood: no finite likelihood at the starting values")
-    if not noise:
-        x = x[:5]
-        f_full = f
-        f = lambda y: f_full(np.append(y, 0.0))  # noqa: E731
-    scale = np.abs(x) * 0.05 + 0.05
-    scale[0] = 0.05 * np.sqrt(var) + 1e-12
-    scale[1] = 0.2 * abs(x[1]) + 1e-3
-    res = None
+def _minimize(f: Callable[[np.ndarray], float], x: np.ndarray, var: float) -> tuple[np.ndarray, float]:
+    """Restarted Nelder-Mead (robust, no gradients needed) until a restart gains < RESTART_GAIN nats."""
+    scale = np.abs(x) * SIMPLEX_REL_SCALE + SIMPLEX_REL_SCALE
+    scale[0] = SIMPLEX_REL_SCALE * np.sqrt(var) + 1e-12
+    scale[1] = GAMMA_SIMPLEX_SCALE * abs(x[1]) + 1e-3
     f_prev = f(x)
-    for k in range(8):   # restarted simplex until a restart gains < 1e-4 nats (robust, no gradients needed)
+    fx = f_prev
+    opts = {"xatol": SIMPLEX_XATOL, "fatol": SIMPLEX_FATOL, "maxiter": SIMPLEX_MAXITER, "maxfev": SIMPLEX_MAXITER,
+            "adaptive": True}
+    for k in range(SIMPLEX_RESTARTS):
         sim = np.vstack([x, x + np.diag(scale)])
-        res = minimize(f, x, method="Nelder-Mead", options={"initial_simplex": sim, "xatol": 1e-8, "fatol": 1e-5,
-                                                           "maxiter": 6000, "maxfev": 6000, "adaptive": True})
-        x = res.x
-        if k >= 1 and f_prev - res.fun < 1e-4:
+        res = minimize(f, x, method="Nelder-Mead", options={"initial_simplex": sim, **opts})
+        x, fx = np.asarray(res.x, dtype=float), float(res.fun)
+        if k >= 1 and f_prev - fx < RESTART_GAIN:
             break
-        f_prev = float(res.fun)
-        scale = scale * (0.3 if k == 0 else 1.0)
-    assert res is not None
-    fx = float(res.fun)
-    x, fx = _newton_polish(f, x, fx)
-    t0, g, w0, a, D, R = unpack(x if noise else np.append(x, 0.0))
-    vals = {"tau0": t0, "gamma": g, "omega0": w0, "a": a, "D": D, "noise_std": float(np.sqrt(R))}
-    errs = {k: float("nan") for k in _LIK_NAMES}
-    if errors:
-        errs.update(_hessian_errors(f, x, vals, noise))
-    span = float((t.size - 1) * h)
-    return LikelihoodFit(t0, g, w0, D, a, vals["noise_std"], errs, h, float(velocity_threshold), n_obs, span, fx)
+        f_prev = fx
+        scale = scale * (SIMPLEX_SHRINK if k == 0 else 1.0)
+    return x, fx
 
 
 def _fd_steps(x: np.ndarray) -> np.ndarray:
-    hs = np.maximum(np.abs(x) * 1e-3, 1e-6)
-    hs[0] = max(abs(x[0]) * 1e-5, 1e-9)
-    hs[1] = max(abs(x[1]) * 1e-3, 1e-7)
-    return hs
+    hs = np.maximum(np.abs(x) * FD_REL, FD_MIN)
+    hs[0] = max(abs(x[0]) * FD_TAU0_REL, FD_TAU0_MIN)
+    hs[1] = max(abs(x[1]) * FD_REL, FD_GAMMA_MIN)
+    return np.asarray(hs, dtype=float)
 
 
-def _fd_hessian(f, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+def _fd_hessian(f: Callable[[np.ndarray], float], x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """Central-difference gradient and Hessian of f at x."""
     n = x.size
     hs = _fd_steps(x)
@@ -492,18 +639,36 @@ def _fd_hessian(f, x: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     G = np.empty(n)
     f0 = f(x)
     for i in range(n):
-        ei = np.zeros(n); ei[i] = hs[i]
+        ei = np.zeros(n)
+        ei[i] = hs[i]
         fp, fm = f(x + ei), f(x - ei)
         G[i] = (fp - fm) / (2 * hs[i])
         H[i, i] = (fp - 2 * f0 + fm) / hs[i] ** 2
         for j in range(i + 1, n):
-            ej = np.zeros(n); ej[j] = hs[j]
+            ej = np.zeros(n)
+            ej[j] = hs[j]
             H[i, j] = H[j, i] = (f(x + ei + ej) - f(x + ei - ej) - f(x - ei + ej) + f(x - ei - ej)) / (
                 4 * hs[i] * hs[j])
     return G, H
 
 
-def _newton_polish(f, x: np.ndarray, fx: float, iterations: int = 2) -> tuple[np.ndarray, float]:
+def _fd_scores(f: _Objective, x: np.ndarray) -> np.ndarray:
+    """Per-grid-point score contributions d(nll_k)/dx (central differences), shape (points, len(x))."""
+    hs = _fd_steps(x)
+    cols = []
+    for i in range(x.size):
+        e = np.zeros(x.size)
+        e[i] = hs[i]
+        cols.append((f.terms(x + e) - f.terms(x - e)) / (2 * hs[i]))
+    return np.column_stack(cols)
+
+
+def _inverse(H: np.ndarray) -> np.ndarray:
+    return np.asarray(np.linalg.inv(0.5 * (H + H.T)))
+
+
+def _newton_polish(f: Callable[[np.ndarray], float], x: np.ndarray, fx: float,
+                   iterations: int = NEWTON_POLISH_STEPS) -> tuple[np.ndarray, float]:
     """A few Newton steps from the simplex optimum (converges it to the optimizer-independent point)."""
     for _ in range(iterations):
         G, H = _fd_hessian(f, x)
@@ -521,18 +686,11 @@ def _newton_polish(f, x: np.ndarray, fx: float, iterations: int = 2) -> tuple[np
     return x, fx
 
 
-def _hessian_errors(f, x: np.ndarray, vals: dict[str, float], noise: bool) -> dict[str, float]:
-    """Standard errors from a central-difference Hessian in the fitted coordinates (delta method)."""
-    n = x.size
-    _, H = _fd_hessian(f, x)
-    try:
-        cov = np.linalg.inv(H)
-    except np.linalg.LinAlgError:
-        return {}
+def _errors_from(cov: np.ndarray, x: np.ndarray, vals: dict[str, float], noise: bool) -> dict[str, float]:
+    """Standard errors of the parameters from a covariance in the fit coordinates (delta method)."""
     se = np.sqrt(np.clip(np.diag(cov), 0, None))
-    names = _LIK_NAMES[: n]
     out = {}
-    for k, name in enumerate(names):
+    for k, name in enumerate(_LIK_NAMES[: x.size]):
         out[name] = float(se[k] if k < 2 else vals[name] * se[k])   # log coordinates: d exp(u) = exp(u) du
     if not noise:
         out["noise_std"] = float("nan")

@@ -4,8 +4,10 @@ Clauset, Shalizi & Newman, "Power-law distributions in empirical data",
 SIAM Review 51, 661 (2009): for each candidate xmin the exponent is the MLE
 alpha = 1 + n / sum ln(x/xmin) over x >= xmin; xmin minimizes the KS
 distance between the tail data and the fitted law. Alternatives (exponential,
-lognormal, both truncated to x >= xmin) are compared by the normalized
-log-likelihood ratio with Vuong's p-value (their eq. 5.4 - 5.5).
+lognormal, Weibull, each truncated to x >= xmin) are compared by the
+normalized log-likelihood ratio with Vuong's p-value (their eq. 5.4 - 5.5);
+:func:`power_law_preferred` says whether the data support the power law
+against every alternative.
 """
 from __future__ import annotations
 
@@ -14,9 +16,11 @@ from dataclasses import dataclass
 import numpy as np
 from scipy import optimize, special
 
+from shear_cell.analysis.weibull import fit_weibull
 from shear_cell.errors import AnalysisError, ParameterError
 
-__all__ = ["LikelihoodRatio", "PowerLawFit", "compare_power_law", "fit_power_law"]
+__all__ = ["LikelihoodRatio", "PowerLawFit", "compare_power_law", "fit_power_law", "power_law_preferred",
+           "tail_exponent"]
 
 
 @dataclass(frozen=True)
@@ -26,7 +30,7 @@ class LikelihoodRatio:
     Attributes
     ----------
     alternative : str
-        'exponential' or 'lognormal'.
+        'exponential', 'lognormal' or 'weibull'.
     R : float
         Log-likelihood ratio (power law minus alternative); > 0 favours the power law.
     normalized : float
@@ -92,16 +96,16 @@ def _tail_fits(xs: np.ndarray, cand: np.ndarray) -> tuple[np.ndarray, np.ndarray
 
 
 def _pointwise_loglik_pl(x: np.ndarray, alpha: float, xmin: float) -> np.ndarray:
-    return np.log(alpha - 1) - np.log(xmin) - alpha * np.log(x / xmin)
+    return np.asarray(np.log(alpha - 1) - np.log(xmin) - alpha * np.log(x / xmin))
 
 
 def compare_power_law(x: np.ndarray, alpha: float, xmin: float) -> tuple[LikelihoodRatio, ...]:
-    """Vuong likelihood-ratio tests of the power law vs exponential and lognormal on x >= xmin."""
+    """Vuong likelihood-ratio tests of the power law vs exponential, lognormal and Weibull on x >= xmin."""
     t = np.asarray(x, dtype=float)
     t = t[t >= xmin]
     n = t.size
     lp = _pointwise_loglik_pl(t, alpha, xmin)
-    out = []
+    out: list[tuple[str, np.ndarray, tuple[float, ...]]] = []
     lam = 1.0 / np.mean(t - xmin) if np.mean(t - xmin) > 0 else np.inf
     le = np.log(lam) - lam * (t - xmin)
     out.append(("exponential", le, (float(lam),)))
@@ -109,13 +113,20 @@ def compare_power_law(x: np.ndarray, alpha: float, xmin: float) -> tuple[Likelih
     def ln_ll(p: np.ndarray) -> np.ndarray:
         mu, sig = p[0], np.exp(p[1])
         z0 = (np.log(xmin) - mu) / sig
-        return (-np.log(t) - np.log(sig) - 0.5 * np.log(2 * np.pi) - 0.5 * ((np.log(t) - mu) / sig) ** 2
-                - special.log_ndtr(-z0))
+        return np.asarray(-np.log(t) - np.log(sig) - 0.5 * np.log(2 * np.pi) - 0.5 * ((np.log(t) - mu) / sig) ** 2
+                          - special.log_ndtr(-z0))
 
     lt = np.log(t)
     res = optimize.minimize(lambda p: -ln_ll(p).sum(), [lt.mean(), np.log(lt.std() + 1e-12)],
                             method="Nelder-Mead", options={"xatol": 1e-8, "fatol": 1e-10, "maxiter": 4000})
     out.append(("lognormal", ln_ll(res.x), (float(res.x[0]), float(np.exp(res.x[1])))))
+    try:
+        wb = fit_weibull(t, lower=xmin)
+        k, sc = wb.shape, wb.scale
+        lw = np.log(k / sc) + (k - 1) * np.log(t / sc) - (t / sc) ** k + (xmin / sc) ** k
+        out.append(("weibull", lw, (k, sc)))
+    except AnalysisError:
+        pass
     ratios = []
     for name, la, params in out:
         d = lp - la
@@ -176,3 +187,27 @@ def fit_power_law(x: np.ndarray, *, xmin: float | None = None, min_tail: int = 5
     n_tail = xs.size - i
     comps = compare_power_law(xs, alpha, xm) if compare else ()
     return PowerLawFit(alpha, (alpha - 1) / np.sqrt(n_tail), xm, float(ks[j]), int(n_tail), int(xs.size), comps)
+
+
+def tail_exponent(x: np.ndarray, xmin: float, weights: np.ndarray | None = None) -> float:
+    """Maximum-likelihood exponent 1 + sum w / sum w ln(x / xmin) over x >= xmin (weighted; NaN if empty)."""
+    x = np.asarray(x, dtype=float)
+    w = np.ones_like(x) if weights is None else np.asarray(weights, dtype=float)
+    sel = np.isfinite(x) & (x >= xmin)
+    s = float(np.sum(w[sel] * np.log(x[sel] / xmin)))
+    return 1.0 + float(w[sel].sum()) / s if s > 0 else float("nan")
+
+
+def power_law_preferred(fit: PowerLawFit, p: float = 0.1) -> tuple[bool, str]:
+    """Whether the tail is a power law rather than each alternative: R > 0 with Vuong p < ``p`` for every one.
+
+    Returns
+    -------
+    (bool, str)
+        The verdict and a sentence with each likelihood ratio and p-value.
+    """
+    if not fit.comparisons:
+        return False, "no alternative compared"
+    parts = [f"{c.alternative}: R {c.R:+.3g}, p {c.p:.2g}" for c in fit.comparisons]
+    ok = all(c.R > 0 and c.p < p for c in fit.comparisons)
+    return ok, "; ".join(parts)

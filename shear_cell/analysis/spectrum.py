@@ -11,18 +11,19 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.optimize import least_squares
-from scipy.signal import welch
+from scipy.signal import get_window, welch
 from scipy.special import digamma
 
 from shear_cell.errors import AnalysisError, ParameterError
 
-__all__ = ["Spectrum", "SpectrumFit", "angle_spectrum", "fit_ou_spectrum", "ou_spectrum"]
+__all__ = ["Spectrum", "SpectrumFit", "angle_spectrum", "fit_ou_spectrum", "hann_lag_window", "lag_window_spectrum",
+           "ou_spectrum"]
 
 
 def ou_spectrum(k: np.ndarray, D: float, a: float) -> np.ndarray:
     """S(k) = 2D / (a^2 + k^2) (N^2 m^2 rad)."""
     k = np.asarray(k, dtype=float)
-    return 2 * D / (a * a + k * k)
+    return np.asarray(2 * D / (a * a + k * k))
 
 
 @dataclass(frozen=True)
@@ -56,6 +57,49 @@ def angle_spectrum(x: np.ndarray, *, step: float, nperseg: int = 32768) -> Spect
     f, P = welch(x, fs=1.0 / step, nperseg=n, detrend="constant", scaling="density")
     nseg = max(1, (x.size - n // 2) // (n - n // 2))
     return Spectrum(2 * np.pi * f[1:], P[1:] / 2, nseg)
+
+
+def hann_lag_window(n: int) -> np.ndarray:
+    """Lag window of Welch's estimate with an n-point Hann segment: W_j = sum_m w_m w_{m+j} / sum_m w_m^2, j < n."""
+    w = get_window("hann", n)
+    f = np.fft.rfft(w, 2 * n)
+    ac = np.fft.irfft(f * np.conj(f), 2 * n)[:n]
+    return np.asarray(ac / ac[0])
+
+
+def lag_window_spectrum(c: np.ndarray, *, step: float, n_total: int) -> Spectrum:
+    """Spectrum (two-sided convention above) from autocovariances c_0..c_{n-1} with the Hann lag window.
+
+    The expectation of Welch's estimate with n-point Hann segments is
+    S(k) = step sum_{|j|<n} W_j c_j cos(k j step) (:func:`hann_lag_window`);
+    this is that estimator written on the autocovariance, which the block
+    bootstrap resamples. Wavenumbers k_m = 2 pi m / (n step), m = 1..n/2, as
+    Welch's. ``segments`` is half the equivalent degrees of freedom
+    2 n_total / sum_j W_j^2 (``n_total`` grid values in the record).
+
+    Parameters
+    ----------
+    c : array_like
+        Autocovariance at lags 0..n-1 grid steps (data units squared).
+    step : float
+        Grid step (rad).
+    n_total : int
+        Length of the series the autocovariance came from.
+    """
+    c = np.asarray(c, dtype=float)
+    n = c.size
+    if n < 16:
+        raise AnalysisError(f"spectrum: need >= 16 lags, got {n}")
+    if not step > 0:
+        raise ParameterError("spectrum.step", step, "a grid step > 0 (rad)")
+    W = hann_lag_window(n)
+    y = c * W
+    sym = np.concatenate([y, [0.0], y[:0:-1]])
+    F = np.fft.rfft(sym).real
+    m = np.arange(1, n // 2 + 1)
+    S = step * F[2 * m]
+    nu = 2.0 * n_total / (W[0] ** 2 + 2 * float(np.sum(W[1:] ** 2)))
+    return Spectrum(2 * np.pi * m / (n * step), S, max(1, int(nu // 2)))
 
 
 @dataclass(frozen=True)
@@ -105,7 +149,8 @@ def fit_ou_spectrum(spec: Spectrum, *, k_max: float | None = None, k_min: float 
 
     def resid(p: np.ndarray) -> np.ndarray:
         D, a = np.exp(p)
-        return w * (np.log(ou_spectrum(kb, D, a)) - lsb)
+        r: np.ndarray = w * (np.log(ou_spectrum(kb, D, a)) - lsb)
+        return r
 
     s_low = float(np.exp(lsb[: max(1, lsb.size // 10)].mean()))
     i_half = int(np.argmin(np.abs(np.exp(lsb) - s_low / 2)))
@@ -116,7 +161,7 @@ def fit_ou_spectrum(spec: Spectrum, *, k_max: float | None = None, k_min: float 
         J = res.jac
         dof = max(1, kb.size - 2)
         cov = np.linalg.inv(J.T @ J) * (2 * res.cost / dof)
-        D_err, a_err = float(D * np.sqrt(cov[0, 0])), float(a * np.sqrt(cov[1, 1]))
+        D_err, a_err = float(D * np.sqrt(max(cov[0, 0], 0.0))), float(a * np.sqrt(max(cov[1, 1], 0.0)))
     except np.linalg.LinAlgError:
         D_err = a_err = float("nan")
     if a < kk[0]:

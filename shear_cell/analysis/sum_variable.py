@@ -59,9 +59,11 @@ def block_means(x: np.ndarray, M: int, *, overlapping: bool = True) -> np.ndarra
         raise ParameterError("sum_variable.M", M, f"an integer in [1, {x.size}] (series length)")
     if overlapping:
         c = np.concatenate([[0.0], np.cumsum(x - x.mean())])
-        return (c[M:] - c[:-M]) / M + x.mean()
+        out: np.ndarray = (c[M:] - c[:-M]) / M + x.mean()
+        return out
     n = x.size // M
-    return x[: n * M].reshape(n, M).mean(axis=1)
+    means: np.ndarray = x[: n * M].reshape(n, M).mean(axis=1)
+    return means
 
 
 @dataclass(frozen=True)
@@ -90,7 +92,7 @@ class SumVariable:
 
     M: np.ndarray
     standardized: tuple[np.ndarray, ...]
-    ks_to_M1: np.ndarray
+    ks_to_M1: np.ndarray  # noqa: N815 (M is the paper's block length; results.json key sum_variable.ks_to_M1)
     measured_r: np.ndarray
     kotz_r: np.ndarray
     r1: float
@@ -121,7 +123,7 @@ def sum_variable(tau: np.ndarray, *, step: float, phi_c: float, M: tuple[int, ..
     x = np.asarray(tau, dtype=float)
     if x.ndim != 1:
         raise ParameterError("tau", x.shape, "a 1-D series on the angle grid")
-    Ms = np.asarray(sorted(set(int(m) for m in M)), dtype=int)
+    Ms = np.asarray(sorted({int(m) for m in M}), dtype=int)
     if Ms.size == 0 or Ms[0] != 1:
         raise ParameterError("sum_variable.M", tuple(M), "block lengths including 1")
     if not step > 0 or not phi_c > 0:

@@ -59,7 +59,7 @@ class GammaFit:
 
 
 def _clean(name: str, x: object, min_n: int = 2) -> np.ndarray:
-    arr = np.asarray(x, dtype=float).ravel()
+    arr: np.ndarray = np.asarray(x, dtype=float).ravel()
     arr = arr[np.isfinite(arr)]
     if arr.size < min_n:
         raise AnalysisError(f"{name}: {arr.size} finite samples, need at least {min_n}")
@@ -139,11 +139,14 @@ def histogram_density(x: np.ndarray, *, bins: int | np.ndarray = 50,
         x = x[x > 0]
         if x.size == 0:
             raise AnalysisError("histogram: no positive sample for log bins")
-        if np.isscalar(bins):
-            lo, hi = x.min(), x.max()
+        if isinstance(bins, (int, np.integer)):
+            lo, hi = float(x.min()), float(x.max())
             hi = hi * (1 + 1e-9) if hi > lo else lo * 2
             bins = np.geomspace(lo, hi, int(bins) + 1)
-    density, edges = np.histogram(x, bins=bins, density=True)
+    try:
+        density, edges = np.histogram(x, bins=bins, density=True)
+    except ValueError as err:      # a range too narrow for the bins (a constant series)
+        raise AnalysisError(f"histogram: values in [{x.min():.6g}, {x.max():.6g}]: {err}") from err
     return edges, density
 
 
@@ -160,9 +163,11 @@ class TorquePDF:
     skewness : float
         Dimensionless.
     gamma : GammaFit or None
-        None when a sample is <= 0 (no Gamma fit).
+        Gamma fit (location 0) of the positive samples; None without two distinct ones.
     n : int
         Number of samples.
+    n_excluded : int
+        Samples <= 0 left out of the Gamma fit.
     """
 
     edges: np.ndarray
@@ -172,6 +177,7 @@ class TorquePDF:
     skewness: float
     gamma: GammaFit | None
     n: int
+    n_excluded: int = 0
 
     def standardized(self, x: np.ndarray) -> np.ndarray:
         """(x - mean)/std."""
@@ -193,8 +199,14 @@ def torque_pdf(tau: np.ndarray, *, bins: int = 60, confidence: float = 0.95,
     """
     x = _clean("torque_pdf", tau, 3)
     edges, density = histogram_density(x, bins=bins)
-    fit = gamma_mle(x, confidence=confidence, n_effective=n_effective) if np.all(x > 0) and np.ptp(x) > 0 else None
-    return TorquePDF(edges, density, float(x.mean()), float(x.std()), float(stats.skew(x)), fit, int(x.size))
+    pos = x[x > 0]
+    fit = gamma_mle(pos, confidence=confidence, n_effective=n_effective) if pos.size >= 2 and np.ptp(pos) > 0 \
+        else None
+    d = x - x.mean()
+    m2 = float(np.mean(d * d))
+    skew = float(np.mean(d ** 3)) / m2 ** 1.5 if m2 > 0 else float("nan")
+    return TorquePDF(edges, density, float(x.mean()), float(np.sqrt(m2)), skew, fit, int(x.size),
+                     int(x.size - pos.size))
 
 
 def values_at_stationary_velocity(t: np.ndarray, acc: np.ndarray, moving: np.ndarray,
@@ -222,7 +234,7 @@ def values_at_stationary_velocity(t: np.ndarray, acc: np.ndarray, moving: np.nda
     i = np.flatnonzero((np.sign(acc[:-1]) * np.sign(acc[1:]) < 0) & moving[:-1] & moving[1:])
     f = acc[i] / (acc[i] - acc[i + 1])
     out = []
-    for s in (t, *series):
-        s = np.asarray(s, dtype=float)
+    for series_k in (t, *series):
+        s = np.asarray(series_k, dtype=float)
         out.append(s[i] + f * (s[i + 1] - s[i]))
     return tuple(out)

@@ -7,13 +7,15 @@ Each verb lives in its own module ``shear_cell.cli.<verb>`` exposing
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
+import os
 import sys
 from collections.abc import Sequence
 
 from shear_cell.errors import ShearCellError
 
-VERBS = ("scenes", "simulate", "analyze", "bringup", "sweep", "demo")
+VERBS = ("scenes", "simulate", "analyze", "bringup", "sweep", "demo", "bag")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -43,6 +45,11 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"shear-cell {args.verb}: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except BrokenPipeError:
+        # the reader of our stdout went away (`shear-cell bag info X | head`): not an error of ours
+        with contextlib.suppress(OSError):
+            os.dup2(os.open(os.devnull, os.O_WRONLY), sys.stdout.fileno())
+        return 0
 
 
 if __name__ == "__main__":

@@ -2,11 +2,13 @@
 from __future__ import annotations
 
 import argparse
+from typing import Any
 
-from shear_cell.sweep import build_points, open_executor, parse_vary, run_sweep, write_sweep
+from shear_cell.errors import ParameterError
 
 
-def register(sub: argparse._SubParsersAction) -> None:
+def register(sub: Any) -> None:
+    """Add the ``sweep`` verb."""
     p = sub.add_parser("sweep", help="run a scene for several values of one parameter and fit trends",
                        description="Simulate SCENE for each value of --vary (and each seed) in parallel, "
                                    "analyse each bag, and write sweep.csv, sweep.json and sweep.png. "
@@ -30,12 +32,22 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    """Run the sweep, write sweep.csv / sweep.json / sweep.png, print the fits; returns the exit code."""
+    # Deferred: the sweep loads the analysis (scipy, numba) and the figure matplotlib; `shear-cell
+    # --help` and the other verbs must not pay for that.
+    from shear_cell.analysis.sweep_plot import plot_sweep  # noqa: PLC0415
+    from shear_cell.sweep import build_points, open_executor, parse_vary, run_sweep, write_sweep  # noqa: PLC0415
+
     key, values = parse_vary(args.vary)
-    seeds = [int(s) for s in str(args.seeds).split(",") if s.strip()]
+    try:
+        seeds = [int(s) for s in str(args.seeds).split(",") if s.strip()]
+    except ValueError as err:
+        raise ParameterError("--seeds", args.seeds, "comma-separated integer seeds") from err
     points = build_points(args.scene, key, values, seeds, args.duration, args.overrides, args.analysis)
     with open_executor(args.executor, workers=args.workers) as ex:
         result = run_sweep(points, ex)
     paths = write_sweep(result, args.out)
+    paths["png"] = plot_sweep(result.key, result.rows, result.fits, paths["csv"].parent / "sweep.png")
     for q, f in result.fits.items():
         if "exponent" in f:
             print(f"{q} ~ {key}^{f['exponent']:.3f} (+- {f['exponent_err']:.3f})")

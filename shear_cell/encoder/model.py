@@ -35,7 +35,7 @@ from numpy.typing import ArrayLike, NDArray
 from shear_cell.errors import ParameterError
 from shear_cell.scenes.spec import EncoderSpec
 
-__all__ = ["JITTER_BLOCK", "EncoderModel", "EncoderSamples", "quantize"]
+__all__ = ["JITTER_BLOCK", "MAX_RATE", "EncoderModel", "EncoderSamples", "quantize"]
 
 #: Samples per independently seeded block of jitter draws.
 JITTER_BLOCK = 4096
@@ -44,6 +44,8 @@ JITTER_BLOCK = 4096
 _STREAM = 0x5EC0DE
 #: Jitter clip as a fraction of the sample period.
 _CLIP = 0.49
+#: Highest sample rate (Hz): the encoders' time resolution is ~2e-5 s (50 kHz); 1 MHz leaves room.
+MAX_RATE = 1e6
 
 Array = NDArray[np.float64]
 
@@ -156,8 +158,8 @@ class EncoderModel:
     """
 
     def __init__(self, spec: EncoderSpec, seed: int) -> None:
-        if not (math.isfinite(spec.rate) and spec.rate > 0):
-            raise ParameterError("encoder.rate", spec.rate, "a finite number > 0 (Hz)")
+        if not (math.isfinite(spec.rate) and 0 < spec.rate <= MAX_RATE):
+            raise ParameterError("encoder.rate", spec.rate, f"a number of Hz in (0, {MAX_RATE:.0e}]")
         if not (math.isfinite(spec.jitter) and spec.jitter >= 0):
             raise ParameterError("encoder.jitter", spec.jitter, "a finite number >= 0 (s)")
         quantize(0.0, spec.resolution)  # validates the resolution
@@ -229,12 +231,20 @@ class EncoderModel:
         Raises
         ------
         ParameterError
-            Arrays of unequal length or times not strictly increasing.
+            Arrays of unequal length, a NaN or infinite sample (naming its
+            index and time), or times not strictly increasing.
         """
         arrays = [np.atleast_1d(np.asarray(a, dtype=np.float64)) for a in (t, theta_d, phi, omega_d, v)]
         n = arrays[0].shape[0]
         if any(a.ndim != 1 or a.shape[0] != n for a in arrays):
             raise ParameterError("encoder input", [a.shape for a in arrays], "1-D arrays of equal length")
+        for name, a in zip(("t", "theta_d", "phi", "omega_d", "v"), arrays, strict=True):
+            bad = np.flatnonzero(~np.isfinite(a))
+            if bad.size:
+                i = int(bad[0])
+                raise ParameterError(f"encoder input {name}[{i}]", float(a[i]),
+                                     f"a finite number (sample {i} of this push, t = {float(arrays[0][i])!r} s; "
+                                     f"{bad.size} non-finite sample(s) in {name})")
         if n == 0:
             e = np.empty(0)
             return EncoderSamples(e, e.copy(), e.copy())
@@ -249,10 +259,9 @@ class EncoderModel:
             self._k_first = self._k_next = k
         else:
             tt, x1, x2, d1, d2 = (np.concatenate(([p], a)) for p, a in zip(self._last, arrays, strict=True))
-        if n > 1 or self._last is not None:
-            if not np.all(tt[1:] > tt[:-1]):
-                bad = int(np.argmin(tt[1:] > tt[:-1])) + 1
-                raise ParameterError("t", float(tt[bad]), f"strictly increasing times: > {float(tt[bad - 1])!r} (s)")
+        if (n > 1 or self._last is not None) and not np.all(tt[1:] > tt[:-1]):
+            k = int(np.argmin(tt[1:] > tt[:-1])) + 1
+            raise ParameterError("t", float(tt[k]), f"strictly increasing times: > {float(tt[k - 1])!r} (s)")
         self._last = (float(tt[-1]), float(x1[-1]), float(x2[-1]), float(d1[-1]), float(d2[-1]))
         assert self._k_next is not None
         t_end = tt[-1]

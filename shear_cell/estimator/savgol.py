@@ -91,7 +91,9 @@ def sg_coefficients(window: int, polyorder: int) -> tuple[np.ndarray, np.ndarray
 
     Divide derivative ``d`` by ``dt**d`` (s) for a sample period ``dt``.
     """
-    return tuple(savgol_coeffs(window, polyorder, deriv=d, delta=1.0, use="dot") for d in (0, 1, 2))  # type: ignore[return-value]
+    c0, c1, c2 = (np.asarray(savgol_coeffs(window, polyorder, deriv=d, delta=1.0, use="dot"), dtype=float)
+                  for d in (0, 1, 2))
+    return c0, c1, c2
 
 
 def savgol_noise_gain(window: int, polyorder: int, deriv: int) -> float:
@@ -106,17 +108,22 @@ def savgol_noise_gain(window: int, polyorder: int, deriv: int) -> float:
 
 def _interior(stretch: np.ndarray, phi: np.ndarray, window: int, polyorder: int,
               dt: float, kappa: float, inertia: float) -> tuple[np.ndarray, ...]:
-    """Centre-point SG values for every full window of the block (len - window + 1)."""
+    """Centre-point SG values for every full window of the block (len - window + 1).
+
+    Each output is the dot product of one window of samples with the
+    coefficients (``numpy.correlate``, direct): it depends only on that
+    window, so offline and streaming give the same values whatever the
+    chunking. At large angles the rounding is ~1e-16 |phi| per sample,
+    far below the encoder's quantum.
+    """
     c0, c1, c2 = sg_coefficients(window, polyorder)
-    ref = phi[window // 2: phi.size - window // 2] if phi.size >= window else phi[:0]
-    # Subtract the window's central sample (derivative coefficients sum to 0,
-    # deriv-0 coefficients to 1) to keep precision on large angles.
-    win = np.lib.stride_tricks.sliding_window_view(phi, window)
-    d = win - ref[:, None]
-    phi_s = ref + d @ c0
-    v = (d @ c1) / dt
-    acc = (d @ c2) / (dt * dt)
-    st = np.lib.stride_tricks.sliding_window_view(stretch, window) @ c0
+    if phi.size < window:
+        z = phi[:0]
+        return z, z, z, z, z
+    phi_s = np.correlate(phi, c0, "valid")
+    v = np.correlate(phi, c1, "valid") / dt
+    acc = np.correlate(phi, c2, "valid") / (dt * dt)
+    st = np.correlate(stretch, c0, "valid")
     tau = kappa * st - inertia * acc
     return tau, phi_s, v, acc, st
 
@@ -213,7 +220,7 @@ def estimate_torque(t: np.ndarray, theta_d: np.ndarray, phi: np.ndarray, *, kapp
     head = _edge(stretch[:window], phi[:window], np.arange(h, dtype=float), polyorder, dt, kappa, inertia)
     tail = _edge(stretch[-window:], phi[-window:], np.arange(h + 1, window, dtype=float), polyorder, dt,
                  kappa, inertia)
-    tau, phi_s, v, acc, st = (np.concatenate([a, b, c]) for a, b, c in zip(head, mid, tail))
+    tau, phi_s, v, acc, st = (np.concatenate([a, b, c]) for a, b, c in zip(head, mid, tail, strict=True))
     return TorqueEstimate(t.copy(), tau, phi_s, v, acc, st)
 
 
@@ -294,13 +301,13 @@ class StreamingTorqueEstimator:
         if not self._started:
             head = _edge(st[:w], ph[:w], np.arange(h, dtype=float), self.polyorder, self._dt,
                          self.kappa, self.inertia)
-            parts.append((ts[:h],) + head)
+            parts.append((ts[:h], *head))
             first = 0
             self._started = True
         else:
             first = 1  # the kept buffer's own window was output by the previous push
         mid = _interior(st[first:], ph[first:], w, self.polyorder, self._dt, self.kappa, self.inertia)
-        parts.append((ts[first + h: ts.size - h],) + mid)
+        parts.append((ts[first + h: ts.size - h], *mid))
         self._t, self._stretch, self._phi = ts[-w:], st[-w:], ph[-w:]
         out = TorqueEstimate(*(np.concatenate([p[i] for p in parts]) for i in range(6)))
         self.count_out += len(out)

@@ -62,14 +62,16 @@ class DriveProfile:
         """omega_D at times ``t >= tk[0]`` (s) in rad/s."""
         t = np.asarray(t, dtype=np.float64)
         k = np.maximum(np.searchsorted(self.tk, t, side="right") - 1, 0)
-        return self.wk[k] + self.sk[k] * (t - self.tk[k])
+        out: np.ndarray = self.wk[k] + self.sk[k] * (t - self.tk[k])
+        return out
 
     def theta(self, t: np.ndarray | float) -> np.ndarray:
         """theta_D at times ``t >= tk[0]`` (s) in rad (exact integral of omega_D from 0)."""
         t = np.asarray(t, dtype=np.float64)
         k = np.maximum(np.searchsorted(self.tk, t, side="right") - 1, 0)
         x = t - self.tk[k]
-        return self.thk[k] + x * (self.wk[k] + 0.5 * self.sk[k] * x)
+        out: np.ndarray = self.thk[k] + x * (self.wk[k] + 0.5 * self.sk[k] * x)
+        return out
 
     def override(self, omega: float, t_from: float) -> DriveProfile:
         """Zero-order hold ``omega_D = omega`` from ``t_from`` (s) on.
@@ -149,27 +151,27 @@ def drive_from_spec(spec: DriveSpec) -> DriveProfile:
 @njit(cache=True)
 def seg_index(tk: np.ndarray, t: float) -> int:
     """Index k of the segment containing ``t`` (largest k with ``tk[k] <= t``)."""
-    return max(np.searchsorted(tk, t, side="right") - 1, 0)
+    return max(int(np.searchsorted(tk, t, side="right")) - 1, 0)
 
 
 @njit(cache=True)
 def seg_end(tk: np.ndarray, k: int) -> float:
     """End time (s) of segment k (inf for the last one)."""
     if k + 1 < tk.size:
-        return tk[k + 1]
-    return np.inf
+        return float(tk[k + 1])
+    return math.inf
 
 
 @njit(cache=True)
 def seg_omega(tk: np.ndarray, wk: np.ndarray, sk: np.ndarray, k: int, t: float) -> float:
     """omega_D(t) (rad/s) on segment k."""
-    return wk[k] + sk[k] * (t - tk[k])
+    return float(wk[k] + sk[k] * (t - tk[k]))
 
 
 @njit(cache=True)
 def seg_integral(tk: np.ndarray, wk: np.ndarray, sk: np.ndarray, k: int, a: float, b: float) -> float:
     """Integral of omega_D over ``[a, b]`` inside segment k (rad)."""
-    return (b - a) * (wk[k] + 0.5 * sk[k] * ((a - tk[k]) + (b - tk[k])))
+    return float((b - a) * (wk[k] + 0.5 * sk[k] * ((a - tk[k]) + (b - tk[k]))))
 
 
 @njit(cache=True)
@@ -191,7 +193,7 @@ def integral(tk: np.ndarray, wk: np.ndarray, sk: np.ndarray, a: float, b: float)
 def theta_at(tk: np.ndarray, wk: np.ndarray, sk: np.ndarray, thk: np.ndarray, t: float) -> float:
     """Motor angle theta_D(t) (rad)."""
     k = seg_index(tk, t)
-    return thk[k] + seg_integral(tk, wk, sk, k, tk[k], t)
+    return float(thk[k] + seg_integral(tk, wk, sk, k, tk[k], t))
 
 
 @njit(cache=True)
@@ -213,10 +215,7 @@ def reach_time(tk: np.ndarray, wk: np.ndarray, sk: np.ndarray, t0: float, need: 
         hi = seg_end(tk, k)
         w = seg_omega(tk, wk, sk, k, lo)
         sig = sk[k]
-        if hi == np.inf:
-            full = np.inf if (w > 0.0 or sig > 0.0) else 0.0
-        else:
-            full = seg_integral(tk, wk, sk, k, lo, hi)
+        full = seg_integral(tk, wk, sk, k, lo, hi) if hi < np.inf else (np.inf if (w > 0.0 or sig > 0.0) else 0.0)
         if full >= rem:
             disc = w * w + 2.0 * sig * rem
             if disc < 0.0:

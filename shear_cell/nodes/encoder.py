@@ -1,13 +1,14 @@
 """``encoder`` node: the two optical encoders (motor angle theta_D, plate angle phi).
 
-Publishes ``/encoder/joint_states`` (names motor, plate; positions
-quantized to ``resolution``, rad) at ``rate``. The source of the samples
-is a backend chosen by the ``backend`` parameter (:data:`BACKENDS`):
+Publishes ``encoder/joint_states`` (names ``joint_names``, default motor,
+plate; positions quantized to ``resolution``, rad) at ``rate``. The source
+of the samples is a backend chosen by the ``backend`` parameter
+(:data:`BACKENDS`):
 
 - ``sim``: :class:`shear_cell.encoder.model.EncoderModel` fed with
-  plate_sim's ``/ground_truth/joint_states`` (raw subscription, decoded in
-  batches); sample times k/rate (+ jitter), positions by cubic Hermite
-  interpolation of the ground truth, then quantized.
+  plate_sim's ``ground_truth/joint_states`` (decoded in batches); sample
+  times k/rate (+ jitter), positions by cubic Hermite interpolation of the
+  ground truth, then quantized.
 
 A hardware backend implements :class:`Backend` (``start(node)`` then call
 ``node.emit(t, theta_d, phi)`` with arrays) and is added to
@@ -21,11 +22,19 @@ import dataclasses
 from typing import Any, Protocol
 
 import numpy as np
+from numpy.typing import NDArray
 
-from shear_cell.nodes.common import Param, ShearCellNode, publish_raw, run
-from shear_cell.nodes.contract import polling_params
+from shear_cell.encoder.model import EncoderModel
+from shear_cell.nodes import tables
+from shear_cell.nodes.base import ShearCellNode
+from shear_cell.nodes.entry import run
+from shear_cell.nodes.io import BatchedInput, publish_raw
+from shear_cell.recording.messages import joint_state_cdr, joint_state_layout
+from shear_cell.scenes.spec import EncoderSpec, Scene
 
-ENCODER_NAMES = ("motor", "plate")
+__all__ = ["BACKENDS", "Backend", "Encoder", "SimBackend", "main"]
+
+GT = "ground_truth/joint_states"
 
 
 class Backend(Protocol):
@@ -41,37 +50,28 @@ class Backend(Protocol):
 class SimBackend:
     """Encoder samples from the simulated ground truth (EncoderModel)."""
 
-    GT = "/ground_truth/joint_states"
-
     def start(self, node: Encoder) -> None:
-        from shear_cell.encoder.model import EncoderModel
-        from shear_cell.recording.messages import joint_state_layout
+        """Subscribe to plate_sim's ground truth."""
+        assert node.spec is not None and node.scene is not None
         self.node = node
         self.model = EncoderModel(node.spec, node.encoder_seed)
         self.layout = joint_state_layout(("motor", "spring", "plate"), 3, 3, 3)
         self.rate = float(node.scene.output.rate)
         self.period = 1.0 / self.rate
         self.period_ns = 1e9 / self.rate
-        self.buf: list[bytes] = []
         self.prev_ns: int | None = None
-        self.batch = int(node.p["batch"])
-        self.take = node.batched_input(self.GT, self._on_gt)
-
-    def _on_gt(self, cdr: bytes) -> None:
-        self.buf.append(cdr)
-        if len(self.buf) >= self.batch:
-            self.flush()
+        self.input: BatchedInput = node.batched_input(GT, self.flush)
 
     def flush(self) -> None:
-        self.buf.extend(self.take())
-        if not self.buf:
+        """Decode what arrived, sample it, publish."""
+        raws = self.input.take()
+        if not raws:
             return
-        raws, self.buf = self.buf, []
         node = self.node
-        node.counters.received[self.GT] += len(raws)
         rec, ok = self.layout.decode(raws)
         if not ok.all():
-            node.error(f"{self.GT}: {int((~ok).sum())} message(s) with an unexpected layout skipped")
+            node.skip(GT, {"not the layout plate_sim publishes": int((~ok).sum())},
+                      "names [motor, spring, plate] with 3 positions, velocities and efforts")
             rec = rec[ok]
         if rec.size == 0:
             return
@@ -84,48 +84,44 @@ class SimBackend:
         node.emit(out.t, out.theta_d, out.phi)
         node.report_progress(int(t_ns[-1]))
 
-    def _count_gaps(self, t_ns: np.ndarray) -> None:
+    def _count_gaps(self, t_ns: NDArray[np.int64]) -> None:
         prev = self.prev_ns if self.prev_ns is not None else int(t_ns[0]) - round(self.period_ns)
         steps = np.diff(np.concatenate([[prev], t_ns])) / self.period_ns
         missing = int(np.round(steps).sum() - steps.size)
         self.prev_ns = int(t_ns[-1])
         if missing > 0:
             self.node.counters.drops += missing
-            self.node.error(f"{self.GT}: {missing} message(s) missing before t={int(t_ns[-1])} ns")
+            self.node.error(f"{GT}: {missing} message(s) missing before t={int(t_ns[-1])} ns", key="gt gaps")
 
 
-BACKENDS: dict[str, type] = {"sim": SimBackend}
-"""Encoder backends by name (the ``backend`` parameter)."""
+BACKENDS: dict[str, type[Backend]] = {"sim": SimBackend}
+"""Encoder backends by name (the ``backend`` parameter; the names are also listed in
+:data:`shear_cell.nodes.tables.ENCODER_BACKENDS`, which the parameter table offers)."""
+if tuple(BACKENDS) != tables.ENCODER_BACKENDS:
+    raise ImportError(f"encoder backends {list(BACKENDS)} differ from tables.ENCODER_BACKENDS")
 
 
 class Encoder(ShearCellNode):
     """Samples and quantizes motor and plate angles."""
 
     NAME = "encoder"
-    PARAMS = (
-        Param("backend", "sim", "source of the samples", choices=tuple(BACKENDS), read_only=True),
-        Param("rate", 0.0, "sample rate (Hz); 0 = the scene's encoder.rate", low=0.0, high=1e6,
-              read_only=True),
-        Param("resolution", -1.0, "quantization step (rad); 0 = ideal; < 0 = the scene's "
-              "encoder.resolution", low=-1.0, high=1.0, read_only=True),
-        Param("jitter", -1.0, "sample-time jitter std (s); < 0 = the scene's encoder.jitter",
-              low=-1.0, high=1.0, read_only=True),
-        Param("seed", -1, "jitter seed; -1 = the scene's seed", low=-1, high=2**63 - 1,
-              read_only=True),
-        *polling_params("ground-truth messages"),
-    )
+    PARAMS = tables.ENCODER
 
     def __init__(self) -> None:
         super().__init__()
-        self.scene: Any = None
-        self.spec: Any = None
+        self.scene: Scene | None = None
+        self.spec: EncoderSpec | None = None
         self.encoder_seed = 0
-        self.backend: Any = None
-        self.pub = self.publisher("/encoder/joint_states")
+        self.backend: Backend | None = None
+        self.names = tuple(str(n) for n in self.p["joint_names"])
+        self.pub = self.publisher("encoder/joint_states")
         self.await_scene(self._configure)
-        self._timer = self.create_timer(self.p["process_period"], self._flush, clock=self._wall)
+        self.create_timer(self.p["process_period"], self._flush, clock=self._wall)
 
-    def _configure(self, scene: Any, seed: int | None) -> None:
+    def validate(self, values: dict[str, Any]) -> None:
+        tables.CHECKS[self.NAME](values)
+
+    def _configure(self, scene: Scene, seed: int | None) -> None:
         spec = scene.encoder
         if self.p["rate"] > 0:
             spec = dataclasses.replace(spec, rate=float(self.p["rate"]))
@@ -135,30 +131,28 @@ class Encoder(ShearCellNode):
             spec = dataclasses.replace(spec, jitter=float(self.p["jitter"]))
         self.scene, self.spec = scene, spec
         self.encoder_seed = int(self.p["seed"]) if self.p["seed"] >= 0 else int(seed or 0)
-        self.backend = BACKENDS[self.p["backend"]]()
-        self.backend.start(self)
-        self.get_logger().info(f"backend {self.p['backend']}: rate {spec.rate} Hz, resolution "
-                               f"{spec.resolution} rad, jitter {spec.jitter} s")
+        backend = BACKENDS[self.p["backend"]]()
+        backend.start(self)
+        self.backend = backend
+        self.log_info(f"backend {self.p['backend']}: rate {spec.rate} Hz, resolution "
+                      f"{spec.resolution} rad, jitter {spec.jitter} s")
 
-    def ready_extra(self) -> bool:
-        return self.backend is not None
+    def ready_extra(self) -> list[str]:
+        if self.backend is None:
+            return ["the latched shear_cell/scene (from plate_sim): the encoder section and seed"]
+        return []
 
-    def emit(self, t: np.ndarray, theta_d: np.ndarray, phi: np.ndarray) -> None:
+    def emit(self, t: NDArray[np.float64], theta_d: NDArray[np.float64], phi: NDArray[np.float64]) -> None:
         """Publish encoder samples (times s, angles rad, already quantized)."""
-        from shear_cell.recording.messages import joint_state_cdr
         if len(t) == 0:
             return
         t_ns = np.round(np.asarray(t) * 1e9).astype(np.int64)
-        self.counters.sent["/encoder/joint_states"] += publish_raw(
-            self.pub, joint_state_cdr(t_ns, ENCODER_NAMES, np.column_stack([theta_d, phi])))
+        self.counters.sent["encoder/joint_states"] += publish_raw(
+            self.pub, joint_state_cdr(t_ns, self.names, np.column_stack([theta_d, phi])))
 
     def _flush(self) -> None:
         if self.backend is not None:
             self.backend.flush()
-
-    def input_count(self) -> int:
-        buf = getattr(self.backend, "buf", ())
-        return sum(self.counters.received.values()) + len(buf)
 
     def finish(self) -> None:
         self._flush()
@@ -178,5 +172,3 @@ def main(argv: list[str] | None = None) -> int:
 
 if __name__ == "__main__":
     raise SystemExit(main())
-
-__all__ = ["BACKENDS", "Backend", "Encoder", "SimBackend", "main"]

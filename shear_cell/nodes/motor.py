@@ -1,13 +1,17 @@
 """``motor`` node: the motor controller, publishing stamped drive commands.
 
-The drive profile comes from parameters (:mod:`shear_cell.nodes.profile`:
-constant, steps, ramps). Each command is a ``geometry_msgs/TwistStamped``
-on ``/motor/command`` whose ``twist.angular.z`` is omega_D (rad/s) and
-whose stamp is the simulated time from which it applies (zero-order hold).
-Scheduled commands are published ``command_latency`` before their stamp;
-a live change of ``speed`` (``ros2 param set /motor speed 0.01``) applies
-from ``now + command_latency`` (rounded up to 1 ms) and cancels the rest of
-the profile. The latest command is repeated unchanged as a keep-alive every
+The drive profile comes from the cell's latched ``shear_cell/scene``
+(``profile: scene``, the default: the scene's ``drive`` section, like every
+other node takes its defaults from the scene), or from parameters
+(``profile`` constant / steps / ramps with ``speed``, ``times``, ``speeds``;
+:mod:`shear_cell.motor.schedule`). Each command is a
+``geometry_msgs/TwistStamped`` on ``motor/command`` whose ``twist.angular.z``
+is omega_D (rad/s) and whose stamp is the simulated time from which it
+applies (zero-order hold). Scheduled commands are published
+``command_latency`` before their stamp; a live change of ``speed``
+(``ros2 param set /motor speed 0.01``) applies from ``now +
+command_latency`` (rounded up to 1 ms) and cancels the rest of the profile.
+The latest command is repeated unchanged as a keep-alive every
 ``keepalive_period`` of simulated time. The first command (t = 0) is sent as
 soon as every endpoint is matched, before the clock starts.
 """
@@ -16,77 +20,75 @@ from __future__ import annotations
 import math
 from typing import Any
 
-from shear_cell.errors import ParameterError
-from shear_cell.nodes.common import READY_NS, Param, ShearCellNode, run, s_to_ns
-from shear_cell.nodes.profile import PROFILES, check_profile, schedule
+from geometry_msgs.msg import TwistStamped
 
-MAX_SPEED = 60.0
-"""Largest motor speed of the apparatus (rad/s), physics.md."""
+from shear_cell.motor.schedule import drive_schedule, schedule
+from shear_cell.nodes import tables
+from shear_cell.nodes.base import ShearCellNode
+from shear_cell.nodes.entry import run
+from shear_cell.nodes.flow import READY_NS
+from shear_cell.nodes.tables import FROM_SCENE
+from shear_cell.scenes.spec import Scene
+from shear_cell.stamps import NS_PER_S, s_to_ns
 
 
 class Motor(ShearCellNode):
     """Publishes the drive command the apparatus follows."""
 
     NAME = "motor"
-    PARAMS = (
-        Param("profile", "constant", "drive profile", choices=PROFILES, read_only=True),
-        Param("speed", 0.005, "motor angular velocity omega_D (rad/s): initial value of the profile; "
-              "a live change overrides the profile from now + command_latency",
-              low=0.0, high=MAX_SPEED),
-        Param("times", [0.0], "profile breakpoint times (s of simulated time), strictly increasing "
-              "(steps, ramps)", read_only=True),
-        Param("speeds", [0.005], "profile speeds at the breakpoints (rad/s)", read_only=True),
-        Param("ramp_step", 0.1, "time between commands along a ramp (s)", low=1e-3, high=100.0,
-              read_only=True),
-        Param("max_speed", MAX_SPEED, "largest accepted speed (rad/s)", low=0.0, high=MAX_SPEED,
-              read_only=True),
-        Param("command_latency", 1.0, "a command applies this long after it is sent (s of simulated "
-              "time); must exceed plate_sim's max_lead", low=0.0, high=60.0, read_only=True),
-        Param("keepalive_period", 1.0, "repeat the latest command this often (s of simulated time)",
-              low=0.01, high=3600.0, read_only=True),
-    )
+    PARAMS = tables.MOTOR
 
     def __init__(self) -> None:
         super().__init__()
-        from geometry_msgs.msg import TwistStamped
-        self._msg_type = TwistStamped
-        self.pub = self.publisher("/motor/command")
-        prof = self.p["profile"]
-        times = self.p["times"] if prof != "constant" else []
-        speeds = self.p["speeds"] if prof != "constant" else []
-        self._schedule = [(s_to_ns(t), w) for t, w in schedule(
-            prof, self.p["speed"], times, speeds, ramp_step=self.p["ramp_step"],
-            max_speed=self.p["max_speed"])]
+        self.pub = self.publisher("motor/command")
+        self._schedule: list[tuple[int, float]] | None = None
+        if self.p["profile"] != FROM_SCENE:
+            prof = self.p["profile"]
+            times = self.p["times"] if prof != "constant" else []
+            speeds = self.p["speeds"] if prof != "constant" else []
+            self._schedule = [(s_to_ns(t), w) for t, w in schedule(
+                prof, self.p["speed"], times, speeds, ramp_step=self.p["ramp_step"],
+                max_speed=self.p["max_speed"])]
+        else:
+            self.await_scene(self._configure)
         self._latency_ns = s_to_ns(self.p["command_latency"])
         self._keepalive_ns = s_to_ns(self.p["keepalive_period"])
         self._last: tuple[int, float] | None = None
         self._last_sent_at = 0
-        self._timer = self.create_timer(0.005, self._tick, clock=self._wall)
+        self.create_timer(0.005, self._tick, clock=self._wall)
 
-    def validate(self, values: dict[str, Any]) -> str | None:
-        try:
-            times = values["times"] if values["profile"] != "constant" else []
-            speeds = values["speeds"] if values["profile"] != "constant" else []
-            check_profile(values["profile"], values["speed"], times, speeds, values["max_speed"])
-        except ParameterError as err:
-            return str(err)
-        return None
+    def _configure(self, scene: Scene, seed: int | None) -> None:
+        drive = scene.drive
+        self._schedule = [(s_to_ns(t), w) for t, w in drive_schedule(
+            drive, ramp_step=self.p["ramp_step"], max_speed=self.p["max_speed"])]
+        self.set_internal("speed", float(drive.omega))
+        self.log_info(f"drive from the scene: {drive.profile}, omega {drive.omega} rad/s"
+                      + (f", breakpoints {list(drive.times)} s" if drive.profile != "constant" else ""))
+
+    def validate(self, values: dict[str, Any]) -> None:
+        tables.CHECKS[self.NAME](values)
+
+    def ready_extra(self) -> list[str]:
+        if self._schedule is None:
+            return [("the latched shear_cell/scene (its drive section; from plate_sim), or a profile "
+                     "given by parameters (-p profile:=constant -p speed:=0.005)")]
+        return []
 
     def apply(self, changed: dict[str, Any]) -> None:
         if "speed" in changed:
-            now = self.get_clock().now().nanoseconds
+            now = self.now_ns()
             stamp = math.ceil((now + self._latency_ns) / 1_000_000) * 1_000_000
             self._schedule = [(stamp, float(changed["speed"]))]
-            self.get_logger().info(f"speed -> {changed['speed']} rad/s from t = {stamp / 1e9} s")
+            self.log_info(f"speed -> {changed['speed']} rad/s from t = {stamp / 1e9} s")
             self._tick()
 
     def _send(self, stamp_ns: int, omega: float, now: int) -> None:
-        msg = self._msg_type()
-        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, 1_000_000_000)
+        msg = TwistStamped()
+        msg.header.stamp.sec, msg.header.stamp.nanosec = divmod(stamp_ns, NS_PER_S)
         msg.header.frame_id = "motor"
         msg.twist.angular.z = float(omega)
         self.pub.publish(msg)
-        self.counters.sent["/motor/command"] += 1
+        self.counters.sent["motor/command"] += 1
         self._last = (stamp_ns, omega)
         self._last_sent_at = now
 
@@ -94,9 +96,9 @@ class Motor(ShearCellNode):
         self._tick()
 
     def _tick(self) -> None:
-        if not self.is_ready:
+        if not self.is_ready or self._schedule is None:
             return
-        now = self.get_clock().now().nanoseconds
+        now = self.now_ns()
         while self._schedule and self._schedule[0][0] - self._latency_ns <= now:
             stamp, omega = self._schedule.pop(0)
             self._send(stamp, omega, now)
@@ -107,7 +109,7 @@ class Motor(ShearCellNode):
     def diagnostic_values(self) -> dict[str, Any]:
         return {"omega (rad/s)": self._last[1] if self._last else "none",
                 "stamp (s)": self._last[0] / 1e9 if self._last else "none",
-                "scheduled": len(self._schedule)}
+                "scheduled": len(self._schedule) if self._schedule is not None else "waiting for the scene"}
 
 
 def main(argv: list[str] | None = None) -> int:

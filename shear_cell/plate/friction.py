@@ -39,11 +39,19 @@ LOG, LINEAR, COULOMB = 0, 1, 2
 
 
 class FrictionLaw(Protocol):
-    """What a friction law provides to the simulator."""
+    """What a friction law provides to the simulator (attributes read-only)."""
 
-    name: str
-    law_id: int
-    monotone: bool
+    @property
+    def name(self) -> str:
+        """Registry name (``friction.law``)."""
+
+    @property
+    def law_id(self) -> int:
+        """Integer id for the compiled kernels."""
+
+    @property
+    def monotone(self) -> bool:
+        """True if tau_d is non-decreasing in v (the overdamped limit is defined)."""
 
     def validate(self, spec: FrictionSpec) -> None:
         """Raise :class:`ParameterError` if ``spec`` is outside the law's domain."""
@@ -154,11 +162,11 @@ def friction_torque(spec: FrictionSpec, v: np.ndarray | float) -> np.ndarray:
 @njit(cache=True)
 def tau_d(law: int, p: np.ndarray, v: float) -> float:
     """Dynamic friction torque (N m) at velocity v (rad/s); C1-continued for v < 0."""
-    tau0 = p[0]
-    gam = p[1]
+    tau0 = float(p[0])
+    gam = float(p[1])
     if law == LOG:
         if v >= 0.0:
-            w0 = p[2]
+            w0 = float(p[2])
             return tau0 + gam * (v - 2.0 * w0 * math.log1p(v / w0))
         return tau0 - gam * v
     if law == LINEAR:
@@ -169,10 +177,10 @@ def tau_d(law: int, p: np.ndarray, v: float) -> float:
 @njit(cache=True)
 def dtau_d(law: int, p: np.ndarray, v: float) -> float:
     """Slope d tau_d / d v (N m s/rad) at v; that of the continuation for v < 0."""
-    gam = p[1]
+    gam = float(p[1])
     if law == LOG:
         if v >= 0.0:
-            w0 = p[2]
+            w0 = float(p[2])
             return gam * (v - w0) / (v + w0)
         return -gam
     if law == LINEAR:
@@ -183,4 +191,4 @@ def dtau_d(law: int, p: np.ndarray, v: float) -> float:
 @njit(cache=True)
 def static_threshold(law: int, p: np.ndarray) -> float:
     """Static friction threshold tau_d(0) + static_excess (N m), without tau_s."""
-    return tau_d(law, p, 0.0) + p[3]
+    return float(tau_d(law, p, 0.0) + p[3])

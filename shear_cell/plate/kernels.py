@@ -9,17 +9,29 @@ State vector ``st`` (float64):
     ST_STUCK 1.0 while stuck
     ST_TREF  time at which the current stick began (s)
     ST_SREF  stretch at that time (rad)
+    ST_FRESH 1.0 from a detachment until the first step that moves the plate
 
 Equations (physics.md): ``I v' = kappa s - tau_d(v) - tau_s(phi)``,
 ``s' = omega_D(t) - v``, ``phi' = v``. The motor angle theta_D(t) is the
 exact integral of the piecewise-linear drive (never differenced with phi).
 
-Steps are ``min(dt, next sample time - t, next drive breakpoint - t)`` so
-the samples ``k * period`` are hit exactly and a run split into chunks at
-sample times takes the same steps (bitwise-equal results). A step whose end
-velocity is negative is shortened: the stop time inside the step is found
-by root finding (Illinois regula falsi on the step length, safeguarded by
-bisection) until ``|v| < 1e-13`` rad/s; the plate then sticks with v = 0.
+The kernels take three records: :class:`Model` (friction law and its
+parameters, inertia, stiffness, scheme, dt), :class:`DriveArrays` (the
+piecewise-linear drive) and the landscape's
+:class:`~shear_cell.plate.landscape.LandscapeState`.
+
+Step sequence: a slip starts at its detachment time and advances by
+``min(dt, next drive breakpoint - t)``; a step whose end velocity is
+negative is shortened to the stop. The output samples ``k * period`` do
+not enter the step sequence: a sample inside a step is the scheme's own
+step from the step's start to the sample time, computed for output only
+(the state sequence, hence the trajectory, does not depend on
+``output.rate``). A run that ends inside a step keeps the state at the
+step's start, so a run split into chunks takes the same steps
+(bitwise-equal results). Stops (inertial schemes) are located inside the
+step by root finding (Illinois regula falsi on the step length,
+safeguarded by bisection) until ``|v| < 1e-13`` rad/s; the plate then
+sticks with v = 0.
 
 A stick costs O(1): the detachment time, at which ``kappa s`` first exceeds
 ``tau_d(0) + static_excess + tau_s(phi)``, is computed in closed form from
@@ -39,42 +51,93 @@ Schemes (``SCHEMES``):
   landscape; a midpoint/Heun rule would be the Stratonovich reading that
   shifts the ABBM exponent), the remaining linear ODE
   ``gamma phi' = kappa (theta_D - phi) - tau0 - tau_s`` is solved exactly
-  (exponential integrator, exact for any ``dt kappa/gamma``); stops are
-  located on ``v = (kappa s - tau0 - tau_s(phi)) / gamma``, by
-  :data:`OD_BISECT` bisections of the step (the rough landscape makes
-  regula falsi useless there): the plate stops at the last bisection point
-  with v >= 0 (within dt/4096 of the stop), where it immediately
-  re-detaches if the spring already exceeds the threshold. If no point of
-  the step has v >= 0 the plate stays stuck for the step (a barrier right
-  ahead). The ABBM velocity statistics are reproduced (test_limits); the
-  remaining bias is first order in dt: for c = 0.5 the fitted Gamma shape
-  is about 3 % low at dt = 0.01 gamma/kappa, 1.5 % at 0.005, < 1 % at
-  0.0025 (measured, 6000 s runs).
+  (exponential integrator, exact for any ``dt kappa/gamma``); the velocity
+  at the step's end is ``v1 = (kappa s1 - tau0 - tau_s(phi1)) / gamma``
+  with the landscape at the new angle. If it is negative the plate sticks
+  there (the left-point rule's stop: the frozen velocity inside the step is
+  never negative) until the spring exceeds ``tau0 + tau_s(phi1)``, which
+  the closed-form stick finds. Every step costs two landscape evaluations,
+  whatever the landscape's roughness (bench_kernels measures it against
+  rk4; test_limits checks the ABBM velocity statistics).
 """
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
 
-from shear_cell.motor.drive import integral, reach_time, seg_index, seg_integral, seg_omega, theta_at
+from shear_cell.motor.drive import integral, reach_time, seg_index, seg_integral, seg_omega
 from shear_cell.plate.friction import LINEAR, LOG, static_threshold, tau_d
-from shear_cell.plate.landscape import evaluate
+from shear_cell.plate.landscape import LI_FULL, LI_LAW, NONE, LandscapeState, evaluate, keep_from
+
+__all__ = [
+    "N_OUT",
+    "N_STATE",
+    "ORDERS",
+    "SCHEMES",
+    "DriveArrays",
+    "Model",
+    "advance",
+    "slip_step",
+]
 
 EULER, RK2, RK4, OVERDAMPED = 0, 1, 2, 3
 SCHEMES = {"euler": EULER, "rk2": RK2, "rk4": RK4, "overdamped": OVERDAMPED}
 ORDERS = {"euler": 1, "rk2": 2, "rk4": 4, "overdamped": 1}
 
-ST_T, ST_S, ST_PHI, ST_V, ST_STUCK, ST_TREF, ST_SREF = 0, 1, 2, 3, 4, 5, 6
-N_STATE = 7
+ST_T, ST_S, ST_PHI, ST_V, ST_STUCK, ST_TREF, ST_SREF, ST_FRESH = 0, 1, 2, 3, 4, 5, 6, 7
+N_STATE = 8
 # output columns
 O_T, O_TH, O_S, O_PHI, O_W, O_V, O_TD, O_TS, O_STUCK = 0, 1, 2, 3, 4, 5, 6, 7, 8
 N_OUT = 9
+# transition records (detachments and stops): time (s), kind, phi (rad), stretch (rad)
+E_T, E_KIND, E_PHI, E_S = 0, 1, 2, 3
+N_EV = 4
+KIND_STOP, KIND_DETACH = 0.0, 1.0
+# advance() status codes
+OK, LEFT_WINDOW, NOT_FINITE, EVENTS_FULL, RING_FULL = 0, 1, 2, 3, 4
 
 V_TOL = 1e-13  # rad/s, |v| at a located stop
 MAX_ROOT_IT = 200
-OD_BISECT = 12  # overdamped: bisections locating a stop (resolution dt / 4096)
+
+
+class Model(NamedTuple):
+    """The deterministic part of a scene, for the kernels (SI units).
+
+    Attributes
+    ----------
+    law : int
+        Friction law id (:mod:`shear_cell.plate.friction`).
+    fp : ndarray
+        ``[tau0, gamma, omega0, static_excess]`` (N m, N m s/rad, rad/s, N m).
+    inertia : float
+        Moment of inertia I (kg m^2); 0 for the overdamped scheme.
+    kappa : float
+        Spring stiffness (N m/rad).
+    scheme : int
+        Scheme id (:data:`SCHEMES`).
+    dt : float
+        Time step (s).
+    """
+
+    law: int
+    fp: np.ndarray
+    inertia: float
+    kappa: float
+    scheme: int
+    dt: float
+
+
+class DriveArrays(NamedTuple):
+    """The piecewise-linear drive: segment start times (s), omega_D at the starts
+    (rad/s), slopes (rad/s^2) and motor angles at the starts (rad)."""
+
+    tk: np.ndarray
+    wk: np.ndarray
+    sk: np.ndarray
+    thk: np.ndarray
 
 
 @njit(cache=True)
@@ -94,15 +157,15 @@ def _phi2(x: float) -> float:
 
 
 @njit(cache=True, inline="always")
-def _tau_s(lseed, li, lf, base, cxl, cxr, mc, sdl, phi):
+def _tau_s(land: LandscapeState, phi: float) -> float:
     """tau_s(phi), skipping the call entirely without a landscape."""
-    if li[0] == 0:
+    if land.li[LI_LAW] == NONE:
         return 0.0
-    return evaluate(lseed, li, lf, base, cxl, cxr, mc, sdl, phi)
+    return evaluate(land, phi)
 
 
 @njit(cache=True, inline="always")
-def _td(law, tau0, gam, w0, v):
+def _td(law: int, tau0: float, gam: float, w0: float, v: float) -> float:
     """tau_d(v) on scalars (same formulas as friction.tau_d, no array argument)."""
     if law == LOG:
         if v >= 0.0:
@@ -114,32 +177,32 @@ def _td(law, tau0, gam, w0, v):
 
 
 @njit(cache=True, inline="always")
-def slip_step(scheme, h, t, s, phi, v, kseg, tk, wk, sk, law, fp, inertia, kappa,
-              lseed, li, lf, base, cxl, cxr, mc, sdl):
+def slip_step(m: Model, drv: DriveArrays, land: LandscapeState, h: float, t: float, s: float,
+              phi: float, v: float, kseg: int) -> tuple[float, float, float]:
     """One step of length ``h`` (s) from (t, s, phi, v) inside drive segment ``kseg``.
 
     Returns ``(s1, phi1, v1)``; ``v1`` may be negative (the caller then
-    locates the stop). For ``overdamped`` the incoming ``v`` is ignored and
-    ``v1 = (kappa s1 - tau0 - tau_s(phi1)) / gamma``.
+    locates the stop, or, overdamped, sticks). For ``overdamped`` the
+    incoming ``v`` is ignored and ``v1 = (kappa s1 - tau0 - tau_s(phi1)) / gamma``.
 
-    Written flat on purpose: the landscape is called only inside ``if`` on
-    its law and the drive/friction are evaluated on scalars, because every
-    call with array arguments costs reference counting (measured 3x slower).
+    Written flat on purpose: the landscape is called only when there is one
+    and the drive/friction are evaluated on scalars.
     """
+    fp = m.fp
+    law = m.law
+    kappa = m.kappa
     tau0 = fp[0]
     gam = fp[1]
     w0 = fp[2]
-    noisy = li[0] != 0
-    t0k = tk[kseg]
-    wseg = wk[kseg]
-    sig = sk[kseg]
+    noisy = land.li[LI_LAW] != NONE
+    t0k = drv.tk[kseg]
+    wseg = drv.wk[kseg]
+    sig = drv.sk[kseg]
     w_a = wseg + sig * (t - t0k)
     # drive integral over [t, t + h] inside the segment
     dth = h * (wseg + 0.5 * sig * ((t - t0k) + (t + h - t0k)))
-    if scheme == OVERDAMPED:
-        ts0 = 0.0
-        if noisy:
-            ts0 = evaluate(lseed, li, lf, base, cxl, cxr, mc, sdl, phi)
+    if m.scheme == OVERDAMPED:
+        ts0 = evaluate(land, phi) if noisy else 0.0
         f0 = kappa * s - tau0 - ts0
         lam = kappa / gam
         x = lam * h
@@ -147,16 +210,11 @@ def slip_step(scheme, h, t, s, phi, v, kseg, tk, wk, sk, law, fp, inertia, kappa
         f1 = f0 * math.exp(-x) + kappa * (w_a * h * _phi1(x) + sig * h * h * _phi2(x))
         s1 = s + (f1 - f0) / kappa
         phi1 = phi + (dth - (s1 - s))
-        ts1 = 0.0
-        if noisy:
-            ts1 = evaluate(lseed, li, lf, base, cxl, cxr, mc, sdl, phi1)
-        v1 = (kappa * s1 - tau0 - ts1) / gam
-        return s1, phi1, v1
-    inv_i = 1.0 / inertia
-    ts = 0.0
-    if noisy:
-        ts = evaluate(lseed, li, lf, base, cxl, cxr, mc, sdl, phi)
-    if scheme == EULER:
+        ts1 = evaluate(land, phi1) if noisy else 0.0
+        return s1, phi1, (kappa * s1 - tau0 - ts1) / gam
+    inv_i = 1.0 / m.inertia
+    ts = evaluate(land, phi) if noisy else 0.0
+    if m.scheme == EULER:
         acc = (kappa * s - _td(law, tau0, gam, w0, v) - ts) * inv_i
         if law == LOG:
             jac = (gam * (v - w0) / (v + w0) if v >= 0.0 else -gam) * inv_i
@@ -165,9 +223,7 @@ def slip_step(scheme, h, t, s, phi, v, kseg, tk, wk, sk, law, fp, inertia, kappa
         else:
             jac = 0.0
         v1 = v + h * acc / (1.0 + h * jac)
-        phi1 = phi + h * v1
-        s1 = s + dth - h * v1
-        return s1, phi1, v1
+        return s + dth - h * v1, phi + h * v1, v1
     # explicit Runge-Kutta on y = (s, phi, v); a trial stage with v < 0 (only
     # possible just before a located stop) does not move the plate backwards:
     # its position rate is max(v, 0) (and the stretch rate omega_D - max(v, 0)),
@@ -182,9 +238,9 @@ def slip_step(scheme, h, t, s, phi, v, kseg, tk, wk, sk, law, fp, inertia, kappa
     k2p = max(v2, 0.0)
     k2s = w_m - k2p
     if noisy:
-        ts = evaluate(lseed, li, lf, base, cxl, cxr, mc, sdl, p2)
+        ts = evaluate(land, p2)
     k2v = (kappa * s2 - _td(law, tau0, gam, w0, v2) - ts) * inv_i
-    if scheme == RK2:
+    if m.scheme == RK2:
         return s + h * k2s, phi + h * k2p, v + h * k2v
     w_b = wseg + sig * (t + h - t0k)
     s3 = s + 0.5 * h * k2s
@@ -193,7 +249,7 @@ def slip_step(scheme, h, t, s, phi, v, kseg, tk, wk, sk, law, fp, inertia, kappa
     k3p = max(v3, 0.0)
     k3s = w_m - k3p
     if noisy:
-        ts = evaluate(lseed, li, lf, base, cxl, cxr, mc, sdl, p3)
+        ts = evaluate(land, p3)
     k3v = (kappa * s3 - _td(law, tau0, gam, w0, v3) - ts) * inv_i
     s4 = s + h * k3s
     p4 = phi + h * k3p
@@ -201,7 +257,7 @@ def slip_step(scheme, h, t, s, phi, v, kseg, tk, wk, sk, law, fp, inertia, kappa
     k4p = max(v4, 0.0)
     k4s = w_b - k4p
     if noisy:
-        ts = evaluate(lseed, li, lf, base, cxl, cxr, mc, sdl, p4)
+        ts = evaluate(land, p4)
     k4v = (kappa * s4 - _td(law, tau0, gam, w0, v4) - ts) * inv_i
     c = h / 6.0
     return (s + c * (k1s + 2.0 * k2s + 2.0 * k3s + k4s),
@@ -210,26 +266,27 @@ def slip_step(scheme, h, t, s, phi, v, kseg, tk, wk, sk, law, fp, inertia, kappa
 
 
 @njit(cache=True)
-def _locate_stop(scheme, h, t, s, phi, v, kseg, tk, wk, sk, law, fp, inertia, kappa,
-                 lseed, li, lf, base, cxl, cxr, mc, sdl, v_start, v_end):
-    """Step length x in [0, h] at which the step's end velocity is 0.
+def _locate_stop(m: Model, drv: DriveArrays, land: LandscapeState, h: float, t: float, s: float,
+                 phi: float, v: float, kseg: int, v_end: float) -> tuple[float, float, float, float]:
+    """Step length x in [0, h] at which the step's end velocity is 0 (inertial schemes).
 
-    Illinois regula falsi on g(x) = v1(x), with g(0) = v_start >= 0 and
+    Illinois regula falsi on g(x) = v1(x), with g(0) = v >= 0 and
     g(h) = v_end < 0, bisection every fourth iteration and whenever the
-    secant leaves the bracket. Stops when ``|g| < V_TOL``; if the bracket
-    shrinks to rounding level first, returns its left end (g >= 0 side).
+    secant leaves the bracket. Stops when ``0 <= g < V_TOL`` (the plate
+    never ends a step moving backwards); if the bracket shrinks to rounding
+    level first, returns its left end (g >= 0 side), which is x = 0 when
+    the plate cannot move at all (a fresh detachment against a barrier).
     Returns (x, s1, phi1, v1).
     """
     lo = 0.0
-    glo = v_start
+    glo = v
     s_lo = s
     p_lo = phi
     hi = h
     ghi = v_end
     side = 0
-    n_it = OD_BISECT if scheme == OVERDAMPED else MAX_ROOT_IT
-    for it in range(n_it):
-        if it % 4 == 3 or scheme == OVERDAMPED:
+    for it in range(MAX_ROOT_IT):
+        if it % 4 == 3:
             x = 0.5 * (lo + hi)
         else:
             x = (lo * ghi - hi * glo) / (ghi - glo)
@@ -237,9 +294,8 @@ def _locate_stop(scheme, h, t, s, phi, v, kseg, tk, wk, sk, law, fp, inertia, ka
                 x = 0.5 * (lo + hi)
         if not (lo < x < hi):
             break
-        s1, p1, g = slip_step(scheme, x, t, s, phi, v, kseg, tk, wk, sk, law, fp, inertia, kappa,
-                              lseed, li, lf, base, cxl, cxr, mc, sdl)
-        if abs(g) < V_TOL:
+        s1, p1, g = slip_step(m, drv, land, x, t, s, phi, v, kseg)
+        if 0.0 <= g < V_TOL:
             return x, s1, p1, g
         if g > 0.0:
             lo = x
@@ -258,37 +314,69 @@ def _locate_stop(scheme, h, t, s, phi, v, kseg, tk, wk, sk, law, fp, inertia, ka
     return lo, s_lo, p_lo, glo
 
 
+@njit(cache=True, inline="always")
+def _seg_at(tk: np.ndarray, k: int, t: float) -> int:
+    """Segment containing ``t``, searching forward from segment ``k`` (amortized O(1): t never decreases)."""
+    while k + 1 < tk.size and tk[k + 1] <= t:
+        k += 1
+    return k
+
+
 @njit(cache=True)
-def _emit(out, n, t, s, phi, v, stuck, ts, tk, wk, sk, thk, law, fp, kappa):
-    k = seg_index(tk, t)
+def _emit(out: np.ndarray, n: int, m: Model, drv: DriveArrays, k: int, t: float, s: float, phi: float,
+          v: float, stuck: bool, ts: float) -> None:
+    """Write sample row ``n`` at time ``t`` inside drive segment ``k``."""
     out[n, O_T] = t
-    out[n, O_TH] = theta_at(tk, wk, sk, thk, t)
+    out[n, O_TH] = drv.thk[k] + seg_integral(drv.tk, drv.wk, drv.sk, k, drv.tk[k], t)
     out[n, O_S] = s
     out[n, O_PHI] = phi
-    out[n, O_W] = seg_omega(tk, wk, sk, k, t)
+    out[n, O_W] = seg_omega(drv.tk, drv.wk, drv.sk, k, t)
     out[n, O_V] = v
     if stuck:
-        out[n, O_TD] = kappa * s - ts
+        out[n, O_TD] = m.kappa * s - ts
         out[n, O_STUCK] = 1.0
     else:
-        out[n, O_TD] = tau_d(law, fp, v)
+        out[n, O_TD] = tau_d(m.law, m.fp, v)
         out[n, O_STUCK] = 0.0
     out[n, O_TS] = ts
 
 
+@njit(cache=True, inline="always")
+def _record(ev: np.ndarray, n_ev: int, t: float, kind: float, phi: float, s: float) -> None:
+    ev[n_ev, E_T] = t
+    ev[n_ev, E_KIND] = kind
+    ev[n_ev, E_PHI] = phi
+    ev[n_ev, E_S] = s
+
+
 @njit(cache=True)
-def advance(st, tk, wk, sk, thk, law, fp, inertia, kappa, scheme, dt,
-            lseed, li, lf, base, cxl, cxr, mc, sdl, period, k0, k1, out):
+def advance(st: np.ndarray, m: Model, drv: DriveArrays, land: LandscapeState, period: float,
+            k0: int, k1: int, out: np.ndarray, ev: np.ndarray) -> tuple[int, int, int]:
     """Advance the state through the samples ``k0 .. k1`` (times ``k * period``).
 
-    Writes one row of ``out`` (columns ``O_*``) per sample. A sample at the
-    state's current time is emitted without stepping (the first call emits
-    t = 0). Returns 0 on success, 1 if the landscape window was left,
-    2 if the state stopped being finite.
+    Writes one row of ``out`` (columns ``O_*``) per sample and, if ``ev``
+    has rows, one row per detachment and stop (columns ``E_*``). A sample
+    at the state's current time is emitted without stepping (the first call
+    emits t = 0).
+
+    Returns
+    -------
+    (status, n_samples, n_transitions)
+        status ``OK``; ``LEFT_WINDOW`` if the landscape window was left;
+        ``NOT_FINITE`` if the state stopped being finite; ``EVENTS_FULL``
+        if ``ev`` filled up, ``RING_FULL`` if one step spans more than the
+        landscape's ring buffer (in both cases the samples written so far are
+        valid and the state is consistent: make room -- a longer ``ev``,
+        :func:`~shear_cell.plate.landscape.grow_ring` -- and call again from
+        sample ``k0 + n_samples``).
     """
     n = 0
+    n_ev = 0
+    recording = ev.shape[0] > 0
     k = k0
-    tau_thr = static_threshold(law, fp)
+    kappa = m.kappa
+    tau_thr = static_threshold(m.law, m.fp)
+    tk, wk, sk = drv.tk, drv.wk, drv.sk
     t = st[ST_T]
     s = st[ST_S]
     phi = st[ST_PHI]
@@ -296,15 +384,17 @@ def advance(st, tk, wk, sk, thk, law, fp, inertia, kappa, scheme, dt,
     stuck = st[ST_STUCK] != 0.0
     t_ref = st[ST_TREF]
     s_ref = st[ST_SREF]
+    fresh = st[ST_FRESH] != 0.0
     kseg = seg_index(tk, t)
     nseg = tk.size
-    status = 0
+    status = OK
+    overdamped = m.scheme == OVERDAMPED
     while k <= k1:
         t_s = k * period
         if stuck:
-            ts = _tau_s(lseed, li, lf, base, cxl, cxr, mc, sdl, phi)
+            ts = _tau_s(land, phi)
             if math.isnan(ts):
-                status = 1
+                status = LEFT_WINDOW
                 break
             need = (tau_thr + ts) / kappa - s_ref
             t_det = reach_time(tk, wk, sk, t_ref, need)
@@ -313,7 +403,8 @@ def advance(st, tk, wk, sk, thk, law, fp, inertia, kappa, scheme, dt,
             if t_det >= t_s:
                 s = s_ref + integral(tk, wk, sk, t_ref, t_s)
                 t = t_s
-                _emit(out, n, t, s, phi, 0.0, True, ts, tk, wk, sk, thk, law, fp, kappa)
+                kseg = _seg_at(tk, kseg, t)
+                _emit(out, n, m, drv, kseg, t, s, phi, 0.0, True, ts)
                 n += 1
                 k += 1
                 continue
@@ -321,61 +412,103 @@ def advance(st, tk, wk, sk, thk, law, fp, inertia, kappa, scheme, dt,
             t = t_det
             v = 0.0
             stuck = False
-            kseg = seg_index(tk, t)
+            fresh = True
+            kseg = _seg_at(tk, kseg, t)
             continue
         if t == t_s:
-            ts = _tau_s(lseed, li, lf, base, cxl, cxr, mc, sdl, phi)
-            _emit(out, n, t, s, phi, v, False, ts, tk, wk, sk, thk, law, fp, kappa)
+            ts = _tau_s(land, phi)
+            kseg = _seg_at(tk, kseg, t)
+            _emit(out, n, m, drv, kseg, t, s, phi, v, False, ts)
             n += 1
             k += 1
             continue
-        while kseg + 1 < nseg and tk[kseg + 1] <= t:
-            kseg += 1
-        t_end = t + dt
+        kseg = _seg_at(tk, kseg, t)
+        t_end = t + m.dt
         if kseg + 1 < nseg and tk[kseg + 1] < t_end:
             t_end = tk[kseg + 1]
-        if t_s <= t_end:
-            t_end = t_s
         h = t_end - t
-        s1, p1, v1 = slip_step(scheme, h, t, s, phi, v, kseg, tk, wk, sk, law, fp, inertia, kappa,
-                               lseed, li, lf, base, cxl, cxr, mc, sdl)
+        keep_from(land, phi)  # the step, its retake and its samples never look below phi
+        s1, p1, v1 = slip_step(m, drv, land, h, t, s, phi, v, kseg)
+        if land.li[LI_FULL] != 0:
+            status = RING_FULL
+            break
+        stop = False
+        held = False
         if not (v1 >= 0.0):
             if math.isnan(v1) or math.isnan(s1) or math.isnan(p1):
-                status = 2
-                if math.isnan(_tau_s(lseed, li, lf, base, cxl, cxr, mc, sdl, phi)):
-                    status = 1
+                status = NOT_FINITE
+                if math.isnan(_tau_s(land, phi)):
+                    status = LEFT_WINDOW
                 break
-            v_start = v
-            if scheme == OVERDAMPED:
-                ts0 = _tau_s(lseed, li, lf, base, cxl, cxr, mc, sdl, phi)
-                v_start = (kappa * s - fp[0] - ts0) / fp[1]
-            x, s1, p1, v1 = _locate_stop(scheme, h, t, s, phi, v, kseg, tk, wk, sk, law, fp,
-                                         inertia, kappa, lseed, li, lf, base, cxl, cxr, mc, sdl,
-                                         v_start, v1)
-            if x <= 0.0:
-                # no forward progress possible before the stop (a barrier right
-                # ahead): the plate stays stuck for this step.
-                s = s + seg_integral(tk, wk, sk, kseg, t, t_end)
-                t = t_end
-            else:
-                t_stop = t + x
-                if t_stop >= t_end:  # the stop coincides with the step end
-                    t_stop = t_end
-                t = t_stop
-                s = s1
-                phi = p1
-            v = 0.0
-            stuck = True
-            t_ref = t
-            s_ref = s
-            continue
-        if not (math.isfinite(s1) and math.isfinite(p1) and v1 < np.inf):
-            status = 2
+            stop = True
+            if not overdamped:
+                x, s1, p1, v1 = _locate_stop(m, drv, land, h, t, s, phi, v, kseg, v1)
+                if land.li[LI_FULL] != 0:
+                    status = RING_FULL
+                    break
+                if x > 0.0:
+                    t_end = t + x
+                else:
+                    # no forward progress possible before the stop (a barrier right
+                    # ahead): the plate stays stuck for this step
+                    held = True
+                    s1 = s + seg_integral(tk, wk, sk, kseg, t, t_end)
+                    p1 = phi
+            v1 = 0.0
+        elif not (math.isfinite(s1) and math.isfinite(p1) and v1 < np.inf):
+            status = NOT_FINITE
             break
+        # samples inside (t, t_end): the scheme's own step to the sample, for output only
+        p_prev = phi
+        while k <= k1 and k * period < t_end:
+            t_s = k * period
+            if held:
+                ts = _tau_s(land, phi)
+                _emit(out, n, m, drv, kseg, t_s, s + seg_integral(tk, wk, sk, kseg, t, t_s), phi, 0.0, True, ts)
+            else:
+                sp, pp, vp = slip_step(m, drv, land, t_s - t, t, s, phi, v, kseg)
+                if not (vp >= 0.0):
+                    vp = 0.0  # just before a stop, within the root finder's tolerance
+                # the plate never moves backwards: keep the samples of a step
+                # ordered between its ends (a correction within the scheme's local
+                # error, active on huge steps only), the stretch on the same
+                # invariant s + phi = theta_D + const
+                pc = min(max(pp, p_prev), p1)
+                sp += pp - pc
+                pp = pc
+                p_prev = pc
+                ts = _tau_s(land, pp)
+                if land.li[LI_FULL] != 0:
+                    status = RING_FULL
+                    break
+                _emit(out, n, m, drv, kseg, t_s, sp, pp, vp, False, ts)
+            n += 1
+            k += 1
+        if status == RING_FULL:
+            break
+        if k > k1 and k1 * period < t_end:
+            break  # the run ends inside this step: keep its start, retake it next time
+        if recording and not held:
+            # a detachment is recorded with the first step that moves the plate,
+            # so a detachment held by a barrier right ahead is no slip at all
+            if n_ev + int(fresh) + int(stop) > ev.shape[0]:
+                status = EVENTS_FULL
+                break
+            if fresh:
+                _record(ev, n_ev, t, KIND_DETACH, phi, s)
+                n_ev += 1
+            if stop:
+                _record(ev, n_ev, t_end, KIND_STOP, p1, s1)
+                n_ev += 1
         t = t_end
         s = s1
         phi = p1
         v = v1
+        fresh = False
+        if stop:
+            stuck = True
+            t_ref = t
+            s_ref = s
     st[ST_T] = t
     st[ST_S] = s
     st[ST_PHI] = phi
@@ -383,4 +516,5 @@ def advance(st, tk, wk, sk, thk, law, fp, inertia, kappa, scheme, dt,
     st[ST_STUCK] = 1.0 if stuck else 0.0
     st[ST_TREF] = t_ref
     st[ST_SREF] = s_ref
-    return status
+    st[ST_FRESH] = 1.0 if fresh else 0.0
+    return status, n, n_ev

@@ -11,6 +11,7 @@ rest and stuck; it detaches when the stick rule says so.
 from __future__ import annotations
 
 import math
+import warnings
 from dataclasses import dataclass, fields
 
 import numpy as np
@@ -19,6 +20,13 @@ from shear_cell.errors import ParameterError, SimulationError
 from shear_cell.motor.drive import DriveProfile, drive_from_spec
 from shear_cell.plate.friction import friction_law, friction_params
 from shear_cell.plate.kernels import (
+    E_KIND,
+    E_PHI,
+    E_S,
+    E_T,
+    EVENTS_FULL,
+    LEFT_WINDOW,
+    N_EV,
     N_OUT,
     N_STATE,
     O_PHI,
@@ -30,14 +38,23 @@ from shear_cell.plate.kernels import (
     O_TS,
     O_V,
     O_W,
+    OK,
+    RING_FULL,
     SCHEMES,
     ST_STUCK,
     ST_T,
     ST_TREF,
+    DriveArrays,
+    Model,
     advance,
 )
-from shear_cell.plate.landscape import make_landscape
+from shear_cell.plate.landscape import grow_ring, make_landscape
+from shear_cell.scenes.physics_checks import SceneWarning, scene_warnings
+from shear_cell.scenes.schema import printable_at_most
 from shear_cell.scenes.spec import Scene
+from shear_cell.seeds import check_seed
+
+__all__ = ["GroundTruth", "Simulator", "Transitions", "check_integrable", "effective_scheme", "max_dt"]
 
 #: largest dt * max|tau_d'| / I accepted per inertial scheme (stability of the
 #: damping / weakening part; euler is linearly implicit in the friction slope)
@@ -79,7 +96,8 @@ class GroundTruth:
     @property
     def tau(self) -> np.ndarray:
         """Reaction torque of the beads tau = tau_d + tau_s = kappa stretch - I phi'' (N m)."""
-        return self.tau_d + self.tau_s
+        out: np.ndarray = self.tau_d + self.tau_s
+        return out
 
     def __len__(self) -> int:
         return int(self.t.size)
@@ -96,6 +114,32 @@ class GroundTruth:
 def _empty_truth() -> GroundTruth:
     z = np.zeros(0)
     return GroundTruth(z, z, z, z, z, z, z, z, np.zeros(0, dtype=bool))
+
+
+@dataclass(frozen=True)
+class Transitions:
+    """Exact detachment and stop times of the plate, in time order (SI units).
+
+    Attributes
+    ----------
+    t : ndarray
+        Time of the transition (s): the closed-form detachment, or the
+        located stop.
+    detach : ndarray of bool
+        True for a detachment (a slip starts), False for a stop.
+    phi : ndarray
+        Plate angle at the transition (rad).
+    stretch : ndarray
+        Spring stretch at the transition (rad).
+    """
+
+    t: np.ndarray
+    detach: np.ndarray
+    phi: np.ndarray
+    stretch: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.t.size)
 
 
 def max_dt(scene: Scene, scheme: str | None = None) -> float:
@@ -148,20 +192,20 @@ def check_integrable(scene: Scene) -> str:
         raise ParameterError("integrator.scheme", scheme,
                              "euler, rk2 or rk4 when plate.inertia > 0 (overdamped needs inertia 0)")
     eff = effective_scheme(scene)
-    if eff == "overdamped":
-        if not law.monotone or scene.friction.gamma <= 0.0:
-            raise ParameterError("friction.law", scene.friction.law,
-                                 "'linear' with friction.gamma > 0 when plate.inertia = 0 "
-                                 "(the overdamped limit needs monotone friction)")
+    if eff == "overdamped" and (not law.monotone or scene.friction.gamma <= 0.0):
+        raise ParameterError("friction.law", scene.friction.law,
+                             "'linear' with friction.gamma > 0 when plate.inertia = 0 "
+                             "(the overdamped limit needs monotone friction)")
     dt = scene.integrator.dt
     if not (isinstance(dt, (int, float)) and math.isfinite(dt) and dt > 0.0):
         raise ParameterError("integrator.dt", dt, "a finite number > 0 s")
     bound = max_dt(scene, eff)
     if dt > bound:
+        limit = printable_at_most(bound)
         if eff == "overdamped":
-            why = f"<= {bound:.6g} s (gamma/kappa for the overdamped stepper)"
+            why = f"<= {limit} s (gamma/kappa for the overdamped stepper)"
         else:
-            why = (f"<= {bound:.6g} s for scheme {eff} (T/{PERIOD_STEPS:g} with "
+            why = (f"<= {limit} s for scheme {eff} (T/{PERIOD_STEPS:g} with "
                    f"T = 2 pi sqrt(I/kappa), and dt max|tau_d'|/I <= {SLOPE_BOUND[eff]:g})")
         raise ParameterError("integrator.dt", dt, why)
     return eff
@@ -175,12 +219,24 @@ class Simulator:
     scene : Scene
         Fully resolved scene (SI units).
     seed : int
-        Seed of the landscape (unused, but recorded, without noise).
+        Seed of the landscape, in ``[0, 2**63 - 1]`` (unused, but recorded,
+        without noise).
+    record_transitions : bool
+        Also record the exact detachment and stop times
+        (:meth:`pop_transitions`).
 
     Raises
     ------
     ParameterError
-        If the scene cannot be integrated (bad stepper, dt too large, ...).
+        If the scene cannot be integrated (bad stepper, dt too large, ...)
+        or the seed is outside the seed range.
+
+    Warns
+    -----
+    SceneWarning
+        When the landscape is strong enough to make the reaction torque
+        negative on a noticeable part of the plate angle
+        (:func:`shear_cell.scenes.physics_checks.scene_warnings`).
 
     Examples
     --------
@@ -191,19 +247,24 @@ class Simulator:
     (0.0, 11)
     """
 
-    def __init__(self, scene: Scene, seed: int) -> None:
+    def __init__(self, scene: Scene, seed: int, *, record_transitions: bool = False) -> None:
         self.scene = scene
-        self.seed = int(seed)
+        self.seed = check_seed(seed)
         self.scheme = check_integrable(scene)
-        self._scheme_id = SCHEMES[self.scheme]
+        for text in scene_warnings(scene):
+            warnings.warn(text, SceneWarning, stacklevel=2)
         self._drive: DriveProfile = drive_from_spec(scene.drive)
-        self._law, self._fp = friction_params(scene.friction)
+        law, fp = friction_params(scene.friction)
+        self._model = Model(law, fp, float(scene.plate.inertia), float(scene.spring.kappa),
+                            SCHEMES[self.scheme], float(scene.integrator.dt))
         self._land = make_landscape(scene.landscape, self.seed)
         self._period = 1.0 / scene.output.rate
         self._state = np.zeros(N_STATE)
         self._state[ST_STUCK] = 1.0
         self._k_next = 0
         self._t = 0.0
+        self._ev = np.empty((1024 if record_transitions else 0, N_EV))
+        self._ev_parts: list[np.ndarray] = []
 
     @property
     def t(self) -> float:
@@ -234,8 +295,12 @@ class Simulator:
     def run(self, t_end: float) -> GroundTruth:
         """Advance to ``t_end`` (s); return the samples ``k / rate`` in ``(t_prev, t_end]``.
 
-        The first call also returns t = 0. The state is kept at the last
-        sample time, so ``run(1); run(2)`` equals ``run(2)`` bitwise.
+        The first call also returns t = 0. The integrator's steps do not
+        depend on the sample times (a sample inside a step is the scheme's
+        own step to it, for output only), and a run ending inside a step
+        keeps that step's start, so ``run(1); run(2)`` equals ``run(2)``
+        bitwise, and runs at different ``output.rate`` agree bitwise at the
+        sample times they share.
 
         Raises
         ------
@@ -247,7 +312,7 @@ class Simulator:
         t_end = float(t_end)
         if not (math.isfinite(t_end) and t_end >= self._t):
             raise ParameterError("t_end", t_end, f"a finite time >= the current time {self._t} s")
-        k1 = int(math.floor(t_end / self._period))
+        k1 = math.floor(t_end / self._period)
         while (k1 + 1) * self._period <= t_end:
             k1 += 1
         while k1 >= 0 and k1 * self._period > t_end:
@@ -258,21 +323,45 @@ class Simulator:
             return _empty_truth()
         out = np.empty((n, N_OUT))
         d = self._drive
-        ls = self._land
-        sc = self.scene
-        status = advance(self._state, d.tk, d.wk, d.sk, d.thk, self._law, self._fp,
-                         float(sc.plate.inertia), float(sc.spring.kappa), self._scheme_id,
-                         float(sc.integrator.dt), ls.seed, ls.li, ls.lf, ls.base, ls.cxl, ls.cxr,
-                         ls.mc, ls.sdl, self._period, self._k_next, k1, out)
-        if status == 1:
+        drv = DriveArrays(d.tk, d.wk, d.sk, d.thk)
+        done = 0
+        while True:
+            status, n_out, n_ev = advance(self._state, self._model, drv, self._land, self._period,
+                                          self._k_next + done, k1, out[done:], self._ev)
+            done += n_out
+            if n_ev:
+                self._ev_parts.append(self._ev[:n_ev].copy())
+            if status == EVENTS_FULL:
+                self._ev = np.empty((2 * self._ev.shape[0], N_EV))
+            elif status == RING_FULL:
+                self._land = grow_ring(self._land)
+            else:
+                break
+        if status == LEFT_WINDOW:
             raise SimulationError("the plate angle left the landscape window (moved backwards "
                                   "by more than the ring buffer)")
-        if status != 0:
-            raise SimulationError(f"the state stopped being finite near t = {self._state[0]} s "
-                                  f"(scene {sc.name!r}); reduce integrator.dt")
+        if status != OK:
+            raise SimulationError(f"the state stopped being finite near t = {self._state[ST_T]} s "
+                                  f"(scene {self.scene.name!r}); reduce integrator.dt")
         self._k_next = k1 + 1
         return GroundTruth(t=out[:, O_T].copy(), theta_d=out[:, O_TH].copy(),
                            stretch=out[:, O_S].copy(), phi=out[:, O_PHI].copy(),
                            omega_d=out[:, O_W].copy(), v=out[:, O_V].copy(),
                            tau_d=out[:, O_TD].copy(), tau_s=out[:, O_TS].copy(),
                            stuck=out[:, O_STUCK] != 0.0)
+
+    def pop_transitions(self) -> Transitions:
+        """Detachments and stops recorded since the last call (needs ``record_transitions=True``).
+
+        Raises
+        ------
+        SimulationError
+            If the simulator was built without ``record_transitions``.
+        """
+        if self._ev.shape[0] == 0:
+            raise SimulationError("transitions are not recorded: build the Simulator with "
+                                  "record_transitions=True")
+        ev = np.concatenate(self._ev_parts) if self._ev_parts else np.empty((0, N_EV))
+        self._ev_parts = []
+        return Transitions(t=ev[:, E_T].copy(), detach=ev[:, E_KIND] != 0.0, phi=ev[:, E_PHI].copy(),
+                           stretch=ev[:, E_S].copy())

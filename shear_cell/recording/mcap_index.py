@@ -18,12 +18,15 @@ uses the rosbags reader instead; test_bag.py checks both paths agree.
 """
 from __future__ import annotations
 
+import itertools
 from binascii import crc32
 from collections.abc import Iterator
 from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+
+from shear_cell.recording.compression import decompress
 
 __all__ = ["topic_messages"]
 
@@ -51,32 +54,17 @@ def _storages(reader: Any) -> list[Any] | None:
     return candidates
 
 
-def _decompress(data: bytes, compression: str, size: int) -> bytes | None:
-    if compression == "":
-        return data
-    if compression == "zstd":
-        try:
-            from compression import zstd  # type: ignore[import-not-found]
-        except ImportError:
-            from backports import zstd  # type: ignore[import-not-found,no-redef]
-        return bytes(zstd.decompress(data))
-    if compression == "lz4":
-        from lz4.frame import decompress  # type: ignore[import-untyped]
-
-        return bytes(decompress(data))
-    return None
-
-
-def _plan(storage: Any, topic: str) -> tuple[Any, int, list[Any]] | bool | None:
+def _plan(storage: Any, topic: str) -> tuple[Any, int, list[Any]] | None:
+    """(storage, channel id, its chunks in file order), or None when the fast path does not apply."""
     cids = [cid for cid, ch in storage.channels.items() if ch.topic == topic]
     if not cids:
-        return False  # topic absent from this file
+        return storage, 0, []  # topic absent from this file
     if len(cids) != 1:
         return None
     cid = cids[0]
     chunks = sorted((c for c in storage.chunks if cid in c.message_index_offsets),
                     key=lambda c: c.chunk_start_offset)
-    for a, b in zip(chunks, chunks[1:], strict=False):
+    for a, b in itertools.pairwise(chunks):
         if a.message_end_time > b.message_start_time:
             return None  # overlapping chunks: rosbags merges them by time
     if any(c.compression not in ("", "zstd", "lz4") for c in chunks):
@@ -103,8 +91,8 @@ def _chunk_messages(storage: Any, cid: int, chunk: Any) -> tuple[NDArray[np.int6
     entries = np.frombuffer(_read_exact(bio, index_at + 15, nbytes), dtype="<u8").reshape(-1, 2)
     crc = int.from_bytes(_read_exact(bio, chunk.chunk_start_offset + 9 + 24, 4), "little")
     data = _read_exact(bio, chunk.chunk_start_offset + 9 + 40 + len(chunk.compression), chunk.compressed_size)
-    raw = _decompress(data, chunk.compression, chunk.uncompressed_size)
-    if raw is None or len(raw) != chunk.uncompressed_size or (crc and crc32(raw) != crc):
+    raw = decompress(data, chunk.compression, chunk.uncompressed_size)
+    if len(raw) != chunk.uncompressed_size or (crc and crc32(raw) != crc):
         raise ValueError(f"bad MCAP chunk at offset {chunk.chunk_start_offset}")
     order = np.lexsort((entries[:, 1], entries[:, 0]))  # log time, then position in the chunk
     log_time = entries[order, 0].astype(np.int64)
@@ -142,8 +130,7 @@ def topic_messages(reader: Any, topic: str) -> Iterator[tuple[NDArray[np.int64],
         plan = _plan(storage, topic)
         if plan is None:
             return None
-        if plan is not False:
-            plans.append(plan)
+        plans.append(plan)
 
     def generate() -> Iterator[tuple[NDArray[np.int64], list[bytes]]]:
         for storage, cid, chunks in plans:

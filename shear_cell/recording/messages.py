@@ -23,6 +23,8 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
+from rosbags.serde import SerdeError
+from rosbags.typesys import Stores, get_typestore
 
 __all__ = [
     "CLOCK",
@@ -32,12 +34,14 @@ __all__ = [
     "TWIST_STAMPED",
     "WRENCH_STAMPED",
     "CdrLayout",
+    "clock_array",
     "clock_cdr",
     "clock_layout",
     "clock_msg",
     "deserialize",
     "float64_multi_array",
     "joint_state",
+    "joint_state_array",
     "joint_state_cdr",
     "joint_state_layout",
     "serialize",
@@ -45,6 +49,7 @@ __all__ = [
     "stamped_vector_layout",
     "string_msg",
     "twist_stamped",
+    "twist_stamped_array",
     "twist_stamped_cdr",
     "typestore",
     "wrench_stamped",
@@ -65,8 +70,6 @@ _NS = 1_000_000_000
 @functools.lru_cache(maxsize=1)
 def typestore() -> Any:
     """The rosbags typestore of ROS 2 Jazzy (cached)."""
-    from rosbags.typesys import Stores, get_typestore
-
     return get_typestore(Stores.ROS2_JAZZY)
 
 
@@ -100,8 +103,6 @@ def deserialize(raw: bytes | memoryview, msgtype: str) -> Any:
     ``serialize_message``) can carry more, so the typestore's own
     deserializer is called directly and trailing bytes are ignored.
     """
-    from rosbags.serde import SerdeError
-
     if len(raw) < 4 or bytes(raw[:2]) not in {b"\x00\x00", b"\x00\x01"}:
         raise SerdeError(f"Invalid or unsupported CDR encapsulation for {msgtype!r}.")
     ts = typestore()
@@ -195,13 +196,23 @@ class CdrLayout:
         """Message length (bytes)."""
         return len(self.template)
 
-    def encode(self, n: int, values: dict[str, ArrayLike]) -> list[bytes]:
-        """Serialize ``n`` messages; ``values[field]`` has shape (n,) or (n, count)."""
-        raw = np.tile(np.frombuffer(self.template, dtype=np.uint8), n)
-        rec = raw.view(self.dtype)
+    def encode_array(self, n: int, values: dict[str, ArrayLike]) -> NDArray[np.uint8]:
+        """Serialize ``n`` messages into an (n, size) uint8 array (row i = message i's CDR bytes).
+
+        ``values[field]`` has shape (n,) or (n, count); fields not given keep
+        the template's zeros. The fastest form for
+        :meth:`shear_cell.recording.writer.BagWriter.write_blocks`.
+        """
+        raw = np.empty((n, self.size), dtype=np.uint8)
+        raw[:] = np.frombuffer(self.template, dtype=np.uint8)
+        rec = raw.reshape(-1).view(self.dtype)
         for name, val in values.items():
             rec[name] = val
-        buf = raw.tobytes()
+        return raw
+
+    def encode(self, n: int, values: dict[str, ArrayLike]) -> list[bytes]:
+        """Serialize ``n`` messages; ``values[field]`` has shape (n,) or (n, count)."""
+        buf = self.encode_array(n, values).tobytes()
         size = self.size
         return [buf[i:i + size] for i in range(0, n * size, size)]
 
@@ -220,8 +231,8 @@ class CdrLayout:
         lengths = np.fromiter((len(r) for r in raws), dtype=np.int64, count=n)
         ok = lengths >= size
         buf = b"".join(
-            (r if l == size else bytes(r[:size])) if l >= size else self.template
-            for r, l in zip(raws, lengths.tolist(), strict=True)
+            (r if k == size else bytes(r[:size])) if k >= size else self.template
+            for r, k in zip(raws, lengths.tolist(), strict=True)
         )
         u8 = np.frombuffer(buf, dtype=np.uint8).reshape(n, size)
         tmpl = np.frombuffer(self.template, dtype=np.uint8)
@@ -328,6 +339,26 @@ def _rows(values: ArrayLike | None, n: int, name: str) -> NDArray[np.float64]:
     return arr
 
 
+def joint_state_array(t_ns: ArrayLike, names: Sequence[str], position: ArrayLike | None = None,
+                      velocity: ArrayLike | None = None, effort: ArrayLike | None = None,
+                      frame_id: str = "") -> NDArray[np.uint8]:
+    """CDR bytes of n JointState messages as an (n, size) uint8 array (see :func:`joint_state_cdr`)."""
+    sec, nsec = split_stamp(t_ns)
+    n = sec.shape[0]
+    arrays = {k: _rows(v, n, k) for k, v in (("position", position), ("velocity", velocity), ("effort", effort))}
+    layout = joint_state_layout(tuple(names), *(arrays[k].shape[1] for k in ("position", "velocity", "effort")),
+                                frame_id=frame_id)
+    values: dict[str, ArrayLike] = {"sec": sec, "nanosec": nsec}
+    values.update({k: (v[:, 0] if v.shape[1] == 1 else v) for k, v in arrays.items() if v.shape[1]})
+    return layout.encode_array(n, values)
+
+
+def _split(rows: NDArray[np.uint8]) -> list[bytes]:
+    buf = rows.tobytes()
+    size = rows.shape[1]
+    return [buf[i:i + size] for i in range(0, len(buf), size)]
+
+
 def joint_state_cdr(t_ns: ArrayLike, names: Sequence[str], position: ArrayLike | None = None,
                     velocity: ArrayLike | None = None, effort: ArrayLike | None = None,
                     frame_id: str = "") -> list[bytes]:
@@ -344,38 +375,44 @@ def joint_state_cdr(t_ns: ArrayLike, names: Sequence[str], position: ArrayLike |
     frame_id : str
         Header frame.
     """
-    sec, nsec = split_stamp(t_ns)
-    n = sec.shape[0]
-    arrays = {k: _rows(v, n, k) for k, v in (("position", position), ("velocity", velocity), ("effort", effort))}
-    layout = joint_state_layout(tuple(names), *(arrays[k].shape[1] for k in ("position", "velocity", "effort")),
-                                frame_id=frame_id)
-    values: dict[str, ArrayLike] = {"sec": sec, "nanosec": nsec}
-    values.update({k: (v[:, 0] if v.shape[1] == 1 else v) for k, v in arrays.items() if v.shape[1]})
-    return layout.encode(n, values)
+    return _split(joint_state_array(t_ns, names, position, velocity, effort, frame_id))
 
 
-def _stamped_vector_cdr(msgtype: str, t_ns: ArrayLike, frame_id: str, fields: dict[str, ArrayLike | None]) -> list[bytes]:
+def _stamped_vector_array(msgtype: str, t_ns: ArrayLike, frame_id: str,
+                          fields: dict[str, ArrayLike | None]) -> NDArray[np.uint8]:
     sec, nsec = split_stamp(t_ns)
     n = sec.shape[0]
     values: dict[str, ArrayLike] = {"sec": sec, "nanosec": nsec}
-    values.update({k: np.broadcast_to(np.asarray(v, dtype=np.float64), (n,)) for k, v in fields.items() if v is not None})
-    return stamped_vector_layout(msgtype, frame_id).encode(n, values)
+    values.update({k: np.broadcast_to(np.asarray(v, dtype=np.float64), (n,))
+                   for k, v in fields.items() if v is not None})
+    return stamped_vector_layout(msgtype, frame_id).encode_array(n, values)
+
+
+def twist_stamped_array(t_ns: ArrayLike, frame_id: str, *, angular_z: ArrayLike | None = None,
+                        angular_x: ArrayLike | None = None, angular_y: ArrayLike | None = None) -> NDArray[np.uint8]:
+    """CDR bytes of n TwistStamped messages as an (n, size) uint8 array (angular velocities in rad/s)."""
+    return _stamped_vector_array(TWIST_STAMPED, t_ns, frame_id,
+                                 {"angular_x": angular_x, "angular_y": angular_y, "angular_z": angular_z})
 
 
 def twist_stamped_cdr(t_ns: ArrayLike, frame_id: str, *, angular_z: ArrayLike | None = None,
                       angular_x: ArrayLike | None = None, angular_y: ArrayLike | None = None) -> list[bytes]:
     """CDR bytes of n TwistStamped messages (angular velocities in rad/s; linear 0)."""
-    return _stamped_vector_cdr(TWIST_STAMPED, t_ns, frame_id,
-                               {"angular_x": angular_x, "angular_y": angular_y, "angular_z": angular_z})
+    return _split(twist_stamped_array(t_ns, frame_id, angular_z=angular_z, angular_x=angular_x, angular_y=angular_y))
 
 
 def wrench_stamped_cdr(t_ns: ArrayLike, frame_id: str, *, torque_z: ArrayLike | None = None,
                        force_x: ArrayLike | None = None) -> list[bytes]:
     """CDR bytes of n WrenchStamped messages (torque in N m, force in N; others 0)."""
-    return _stamped_vector_cdr(WRENCH_STAMPED, t_ns, frame_id, {"torque_z": torque_z, "force_x": force_x})
+    return _split(_stamped_vector_array(WRENCH_STAMPED, t_ns, frame_id, {"torque_z": torque_z, "force_x": force_x}))
+
+
+def clock_array(t_ns: ArrayLike) -> NDArray[np.uint8]:
+    """CDR bytes of n rosgraph_msgs/Clock messages as an (n, size) uint8 array."""
+    sec, nsec = split_stamp(t_ns)
+    return clock_layout().encode_array(sec.shape[0], {"sec": sec, "nanosec": nsec})
 
 
 def clock_cdr(t_ns: ArrayLike) -> list[bytes]:
     """CDR bytes of n rosgraph_msgs/Clock messages."""
-    sec, nsec = split_stamp(t_ns)
-    return clock_layout().encode(sec.shape[0], {"sec": sec, "nanosec": nsec})
+    return _split(clock_array(t_ns))

@@ -20,18 +20,42 @@ from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
+from rosbags.rosbag2 import Reader, ReaderError
 
-from shear_cell.errors import BagError, ShearCellError
+from shear_cell.errors import BagError, ParameterError, ShearCellError
 from shear_cell.recording import mcap_index
-from shear_cell.recording import messages as M
-from shear_cell.recording import topics as T
+from shear_cell.recording import messages as M  # noqa: N812 (M: the message module, as in the tests)
+from shear_cell.recording import topics as T  # noqa: N812 (T: the topic contract)
+from shear_cell.recording.recover import bag_state
 from shear_cell.recording.writer import SCENE_KEY, SEED_KEY
+from shear_cell.scenes import scene_from_yaml
 from shear_cell.scenes.spec import Scene
 
-__all__ = ["BagReader", "decode"]
+__all__ = ["BagReader", "Chunk", "decode"]
 
-Chunk = dict[str, Any]
 _NS = 1_000_000_000
+
+
+class Chunk(dict[str, Any]):
+    """A decoded block of one topic: arrays and values by field name.
+
+    A field the message type does not have raises :class:`BagError` naming
+    the topic, its type and the fields it has (not a bare KeyError), e.g.
+    when a documented topic carries another message type.
+    """
+
+    topic: str = "?"
+    msgtype: str = "?"
+
+    def __missing__(self, key: str) -> Any:
+        raise BagError(f"{self.topic} carries {self.msgtype} messages, which have no field {key!r} "
+                       f"(fields: {', '.join(sorted(self))})")
+
+
+def _chunk(values: dict[str, Any], topic: str, msgtype: str) -> Chunk:
+    out = Chunk(values)
+    out.topic, out.msgtype = topic, msgtype
+    return out
 
 
 def _stamp_ns(sec: NDArray[Any], nanosec: NDArray[Any]) -> NDArray[np.int64]:
@@ -46,7 +70,7 @@ def _header_ns(msg: Any) -> int:
     return int(msg.header.stamp.sec) * _NS + int(msg.header.stamp.nanosec)
 
 
-def _decode_joint_state(raws: Sequence[bytes], log_ns: NDArray[np.int64], topic: str) -> Chunk:
+def _decode_joint_state(raws: Sequence[bytes], log_ns: NDArray[np.int64], topic: str) -> dict[str, Any]:
     first = M.deserialize(raws[0], M.JOINT_STATE)
     names = tuple(first.name)
     counts = (len(first.position), len(first.velocity), len(first.effort))
@@ -57,7 +81,7 @@ def _decode_joint_state(raws: Sequence[bytes], log_ns: NDArray[np.int64], topic:
     cols = {}
     for key, count in zip(("position", "velocity", "effort"), counts, strict=True):
         cols[key] = np.ascontiguousarray(rec[key]).reshape(n, count) if count else np.zeros((n, 0))
-    for i in np.flatnonzero(~ok):
+    for i in np.flatnonzero(~ok).tolist():
         msg = M.deserialize(raws[i], M.JOINT_STATE)
         if tuple(msg.name) != names or (len(msg.position), len(msg.velocity), len(msg.effort)) != counts:
             raise BagError(f"{topic}: JointState message {i} of a chunk has names {list(msg.name)} and "
@@ -70,8 +94,8 @@ def _decode_joint_state(raws: Sequence[bytes], log_ns: NDArray[np.int64], topic:
     return {"t": _seconds(t_ns), "t_ns": t_ns, "log_t_ns": log_ns, "names": names, **cols}
 
 
-def _decode_stamped_vector(msgtype: str, parts: tuple[str, str]) -> Callable[..., Chunk]:
-    def decode(raws: Sequence[bytes], log_ns: NDArray[np.int64], topic: str) -> Chunk:
+def _decode_stamped_vector(msgtype: str, parts: tuple[str, str]) -> Callable[..., dict[str, Any]]:
+    def decode(raws: Sequence[bytes], log_ns: NDArray[np.int64], topic: str) -> dict[str, Any]:
         first = M.deserialize(raws[0], msgtype)
         layout = M.stamped_vector_layout(msgtype, first.header.frame_id)
         rec, ok = layout.decode(raws)
@@ -79,7 +103,7 @@ def _decode_stamped_vector(msgtype: str, parts: tuple[str, str]) -> Callable[...
         names = [f"{p}_{a}" for p in parts for a in "xyz"]
         cols = {name: np.array(rec[name], dtype=np.float64) for name in names}
         body = "twist" if msgtype == M.TWIST_STAMPED else "wrench"
-        for i in np.flatnonzero(~ok):
+        for i in np.flatnonzero(~ok).tolist():
             msg = M.deserialize(raws[i], msgtype)
             t_ns[i] = _header_ns(msg)
             for name in names:
@@ -90,21 +114,21 @@ def _decode_stamped_vector(msgtype: str, parts: tuple[str, str]) -> Callable[...
     return decode
 
 
-def _decode_clock(raws: Sequence[bytes], log_ns: NDArray[np.int64], topic: str) -> Chunk:
+def _decode_clock(raws: Sequence[bytes], log_ns: NDArray[np.int64], topic: str) -> dict[str, Any]:
     rec, ok = M.clock_layout().decode(raws)
     t_ns = _stamp_ns(rec["sec"], rec["nanosec"])
-    for i in np.flatnonzero(~ok):
+    for i in np.flatnonzero(~ok).tolist():
         msg = M.deserialize(raws[i], M.CLOCK)
         t_ns[i] = int(msg.clock.sec) * _NS + int(msg.clock.nanosec)
     return {"t": _seconds(t_ns), "t_ns": t_ns, "log_t_ns": log_ns}
 
 
-def _decode_string(raws: Sequence[bytes], log_ns: NDArray[np.int64], topic: str) -> Chunk:
+def _decode_string(raws: Sequence[bytes], log_ns: NDArray[np.int64], topic: str) -> dict[str, Any]:
     data = [M.deserialize(r, M.STRING).data for r in raws]
     return {"t": _seconds(log_ns), "t_ns": log_ns, "log_t_ns": log_ns, "data": data}
 
 
-def _decode_multi_array(raws: Sequence[bytes], log_ns: NDArray[np.int64], topic: str) -> Chunk:
+def _decode_multi_array(raws: Sequence[bytes], log_ns: NDArray[np.int64], topic: str) -> dict[str, Any]:
     msgs = [M.deserialize(r, M.FLOAT64_MULTI_ARRAY) for r in raws]
     return {
         "t": _seconds(log_ns), "t_ns": log_ns, "log_t_ns": log_ns,
@@ -113,8 +137,8 @@ def _decode_multi_array(raws: Sequence[bytes], log_ns: NDArray[np.int64], topic:
     }
 
 
-def _decode_generic(msgtype: str) -> Callable[..., Chunk]:
-    def decode(raws: Sequence[bytes], log_ns: NDArray[np.int64], topic: str) -> Chunk:
+def _decode_generic(msgtype: str) -> Callable[..., dict[str, Any]]:
+    def decode(raws: Sequence[bytes], log_ns: NDArray[np.int64], topic: str) -> dict[str, Any]:
         try:
             msgs = [M.deserialize(r, msgtype) for r in raws]
         except KeyError as err:
@@ -130,7 +154,7 @@ def _decode_generic(msgtype: str) -> Callable[..., Chunk]:
     return decode
 
 
-_DECODERS: dict[str, Callable[..., Chunk]] = {
+_DECODERS: dict[str, Callable[..., dict[str, Any]]] = {
     M.JOINT_STATE: _decode_joint_state,
     M.WRENCH_STAMPED: _decode_stamped_vector(M.WRENCH_STAMPED, ("force", "torque")),
     M.TWIST_STAMPED: _decode_stamped_vector(M.TWIST_STAMPED, ("linear", "angular")),
@@ -145,16 +169,16 @@ def decode(msgtype: str, raws: Sequence[bytes], log_ns: Sequence[int] | NDArray[
     """Decode CDR messages of one type into a chunk dict (see :meth:`BagReader.iter_chunks`)."""
     log = np.asarray(log_ns, dtype=np.int64)
     if not raws:
-        return _empty(msgtype)
-    return _DECODERS.get(msgtype, _decode_generic(msgtype))(raws, log, topic)
+        return _empty(msgtype, topic)
+    return _chunk(_DECODERS.get(msgtype, _decode_generic(msgtype))(raws, log, topic), topic, msgtype)
 
 
-def _empty(msgtype: str) -> Chunk:
+def _empty(msgtype: str, topic: str = "?") -> Chunk:
     e = np.empty(0, dtype=np.int64)
-    out: Chunk = {"t": np.empty(0), "t_ns": e, "log_t_ns": e.copy()}
+    out: dict[str, Any] = {"t": np.empty(0), "t_ns": e, "log_t_ns": e.copy()}
     if msgtype == M.JOINT_STATE:
         out.update(names=(), position=np.zeros((0, 0)), velocity=np.zeros((0, 0)), effort=np.zeros((0, 0)))
-    return out
+    return _chunk(out, topic, msgtype)
 
 
 class BagReader:
@@ -190,9 +214,20 @@ class BagReader:
         self.close()
 
     def open(self) -> None:
-        """Open the bag."""
-        from rosbags.rosbag2 import Reader, ReaderError
+        """Open the bag.
 
+        Raises
+        ------
+        BagError
+            Unreadable bag; a bag whose writer did not finish it (killed,
+            disk full, still running) says so and how to recover it.
+        """
+        state = bag_state(self.path)
+        if not state.recoverable:
+            raise BagError(f"{self.path}: cannot read bag: {state.reason}")
+        if not state.finished:
+            raise BagError(f"{self.path}: the bag is unfinished: {state.reason}. If its writer is gone, "
+                           f"recover it (keeps every complete chunk): shear-cell bag recover {self.path}")
         try:
             self._reader = Reader(self.path)
             self._reader.open()
@@ -237,8 +272,6 @@ class BagReader:
     def _load_scene(self) -> None:
         if self._scene_loaded:
             return
-        from shear_cell.scenes import scene_from_yaml
-
         custom = self.metadata["custom_data"]
         text = custom.get(SCENE_KEY)
         if text is None and T.SCENE in self.topics:
@@ -270,7 +303,8 @@ class BagReader:
         self._load_scene()
         return self._seed
 
-    def iter_chunks(self, topic: str, chunk_size: int = 100_000, *, fast: bool = True) -> Iterator[Chunk]:
+    def iter_chunks(self, topic: str, chunk_size: int = 100_000, *, fast: bool = True,
+                    msgtype: str | None = None) -> Iterator[Chunk]:
         """Stream one topic as dicts of arrays, ``chunk_size`` messages at a time.
 
         Yields
@@ -288,7 +322,9 @@ class BagReader:
         Raises
         ------
         BagError
-            Unknown topic, or messages of a chunk that cannot share one array.
+            Unknown topic, a topic not of type ``msgtype`` (when given), or
+            messages of a chunk that cannot share one array. A chunk asked
+            for a field its type does not have raises BagError too.
 
         Notes
         -----
@@ -297,19 +333,22 @@ class BagReader:
         instead of scanning every record; ``fast=False`` forces the rosbags
         reader (same messages, same order).
         """
-        if chunk_size < 1:
-            from shear_cell.errors import ParameterError
-
+        if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
             raise ParameterError("chunk_size", chunk_size, "an integer >= 1")
         reader = self._open_reader()
         conns = [c for c in reader.connections if c.topic == topic]
         if not conns:
             raise BagError(f"{self.path}: no topic {topic} (topics: {', '.join(sorted(self.topics))})")
-        msgtype = conns[0].msgtype
-        if fast and len({c.msgtype for c in conns}) == 1:
+        types = sorted({c.msgtype for c in conns})
+        if msgtype is not None and types != [msgtype]:
+            raise BagError(f"{self.path}: {topic} carries {', '.join(types)} messages; expected {msgtype}")
+        if len(types) > 1:
+            raise BagError(f"{self.path}: {topic} carries several message types ({', '.join(types)})")
+        kind = types[0]
+        if fast:
             blocks = mcap_index.topic_messages(reader, topic)
             if blocks is not None:
-                yield from self._chunks_from_blocks(blocks, msgtype, topic, chunk_size)
+                yield from self._chunks_from_blocks(blocks, kind, topic, chunk_size)
                 return
         raws: list[bytes] = []
         logs: list[int] = []
@@ -317,10 +356,10 @@ class BagReader:
             raws.append(raw)
             logs.append(log_ns)
             if len(raws) >= chunk_size:
-                yield decode(msgtype, raws, logs, topic)
+                yield decode(kind, raws, logs, topic)
                 raws, logs = [], []
         if raws:
-            yield decode(msgtype, raws, logs, topic)
+            yield decode(kind, raws, logs, topic)
 
     def _chunks_from_blocks(self, blocks: Iterator[tuple[NDArray[np.int64], list[bytes]]], msgtype: str,
                             topic: str, chunk_size: int) -> Iterator[Chunk]:
@@ -346,13 +385,13 @@ class BagReader:
         """The whole topic in one chunk (for short bags and tests)."""
         parts = list(self.iter_chunks(topic))
         if not parts:
-            return _empty(self.topics.get(topic, ""))
+            return _empty(self.topics.get(topic, ""), topic)
         return concat_chunks(parts)
 
 
-def concat_chunks(parts: Sequence[Chunk]) -> Chunk:
+def concat_chunks(parts: Sequence[dict[str, Any]]) -> Chunk:
     """Concatenate chunks of one topic (arrays concatenated, lists joined)."""
-    out: Chunk = {}
+    out: dict[str, Any] = {}
     for key, first in parts[0].items():
         if isinstance(first, np.ndarray):
             out[key] = np.concatenate([p[key] for p in parts])
@@ -360,4 +399,4 @@ def concat_chunks(parts: Sequence[Chunk]) -> Chunk:
             out[key] = [x for p in parts for x in p[key]]
         else:
             out[key] = first
-    return out
+    return _chunk(out, getattr(parts[0], "topic", "?"), getattr(parts[0], "msgtype", "?"))

@@ -10,7 +10,8 @@ plate:
   inertia: 0.0
 friction:
   law: linear
-  tau0: 0.1
+  tau0: 0.6           # N m: ABBM's offset is irrelevant; > 3 sd of the landscape (0.19 N m),
+                      # so the reaction torque stays positive
   gamma: 0.1          # N m s/rad: c = 0.1 * 0.36 * 0.005 / 0.00036 = 0.5
 landscape:
   law: ou

@@ -19,17 +19,18 @@ import math
 import typing
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
+from decimal import ROUND_FLOOR, Decimal
 from typing import Any
 
+import shear_cell.scenes.spec as _spec
 from shear_cell.errors import ParameterError
-from shear_cell.scenes import spec as _spec
 from shear_cell.scenes.spec import Scene
 
 #: Section name -> dataclass of that section (attribute names of Scene).
 SECTIONS: dict[str, type] = {
     f.name: f.default_factory  # type: ignore[misc]
     for f in dataclasses.fields(Scene)
-    if f.default_factory is not dataclasses.MISSING  # type: ignore[misc]
+    if f.default_factory is not dataclasses.MISSING
 }
 #: Top-level scalar keys of a scene file besides the sections.
 TOP_LEVEL_KEYS: tuple[str, ...] = ("name", "description")
@@ -71,6 +72,15 @@ def _gt0() -> Range:
     return Range(lo=0.0, lo_open=True)
 
 
+#: Largest sample rate (Hz) of the ground truth and the encoders: 1e-5 s between
+#: samples (the apparatus' encoders resolve 2e-5 s); also bounds a chunk's memory.
+MAX_RATE = 1e5
+
+
+def _rate() -> Range:
+    return Range(lo=0.0, lo_open=True, hi=MAX_RATE)
+
+
 #: Dotted key -> (allowed range, SI unit). Applies to scalars and to every
 #: element of a tuple-valued key.
 RANGES: dict[str, tuple[Range, str]] = {
@@ -87,15 +97,29 @@ RANGES: dict[str, tuple[Range, str]] = {
     "landscape.a": (_gt0(), "1/rad"),
     "landscape.shape": (_gt0(), "dimensionless"),
     "encoder.resolution": (_ge0(), "rad"),
-    "encoder.rate": (_gt0(), "Hz"),
+    "encoder.rate": (_rate(), "Hz"),
     "encoder.jitter": (_ge0(), "s"),
     "integrator.dt": (_gt0(), "s"),
-    "output.rate": (_gt0(), "Hz"),
+    "output.rate": (_rate(), "Hz"),
 }
 
 #: Largest dt as a fraction of the oscillator period T = 2 pi sqrt(I/kappa),
 #: used only when the model package offers no check of its own.
 DT_MAX_PERIOD_FRACTION = 0.25
+
+
+def printable_at_most(x: float, digits: int = 6) -> str:
+    """``x`` written with ``digits`` significant digits, rounded down: the printed value never exceeds ``x``.
+
+    Used for upper limits in messages, so that a user who copies the printed
+    limit gets a value that is accepted.
+    """
+    if not (math.isfinite(x) and x > 0.0):
+        return repr(x)
+    exp = math.floor(math.log10(x)) - digits + 1
+    q = Decimal(x).quantize(Decimal(1).scaleb(exp), rounding=ROUND_FLOOR)
+    text = f"{float(q):.{digits}g}"
+    return text if float(text) <= x else repr(x)
 
 
 def suggest(word: str, choices: typing.Iterable[str]) -> str:
@@ -317,7 +341,7 @@ def check_dt(scene: Scene) -> None:
     limit = DT_MAX_PERIOD_FRACTION * period
     if dt > limit:
         raise ParameterError("integrator.dt", dt,
-                             f"a number > 0 and <= {limit:.6g} s ({DT_MAX_PERIOD_FRACTION:g} x {what})")
+                             f"a number > 0 and <= {printable_at_most(limit)} s ({DT_MAX_PERIOD_FRACTION:g} x {what})")
 
 
 def validate_scene(scene: Scene) -> Scene:

@@ -66,7 +66,15 @@ class SlipEvents:
     @staticmethod
     def empty(velocity_threshold: float = 0.0) -> SlipEvents:
         """No events."""
-        return SlipEvents(*(np.empty(0) for _ in _FIELDS), velocity_threshold=velocity_threshold)
+        return SlipEvents.from_columns([np.empty(0) for _ in _FIELDS], velocity_threshold)
+
+    @staticmethod
+    def from_columns(cols: list[np.ndarray], velocity_threshold: float) -> SlipEvents:
+        """Events from the eight columns in the order of the attributes above."""
+        if len(cols) != len(_FIELDS):
+            raise ParameterError("events.columns", len(cols), f"{len(_FIELDS)} columns {_FIELDS}")
+        c = cols
+        return SlipEvents(c[0], c[1], c[2], c[3], c[4], c[5], c[6], c[7], velocity_threshold=velocity_threshold)
 
     @staticmethod
     def concat(parts: list[SlipEvents], velocity_threshold: float | None = None) -> SlipEvents:
@@ -75,8 +83,7 @@ class SlipEvents:
             parts[0].velocity_threshold if parts else 0.0)
         if not parts:
             return SlipEvents.empty(thr)
-        return SlipEvents(*(np.concatenate([getattr(p, f) for p in parts]) for f in _FIELDS),
-                          velocity_threshold=thr)
+        return SlipEvents.from_columns([np.concatenate([getattr(p, f) for p in parts]) for f in _FIELDS], thr)
 
     def as_rows(self) -> np.ndarray:
         """Rows ``[t_start, duration, size, torque_drop, peak_velocity]`` (the topic layout)."""
@@ -127,11 +134,9 @@ class StreamingSlipDetector:
         if n == 0:
             return SlipEvents.empty(thr)
         lo = self.release_threshold
-        first = self._last is None
-        if first:
-            x = cols
-        else:
-            x = [np.concatenate([self._last[i:i + 1], c]) for i, c in enumerate(cols)]
+        last = self._last
+        first = last is None
+        x = cols if last is None else [np.concatenate([last[i:i + 1], c]) for i, c in enumerate(cols)]
         tt, pp, vv, qq = x
         # Schmitt trigger: set above thr, reset at or below lo, hold in between.
         raw = np.where(vv > thr, 1, np.where(vv <= lo, 0, -1))
@@ -173,7 +178,7 @@ class StreamingSlipDetector:
         if not rows:
             return SlipEvents.empty(thr)
         arr = np.asarray(rows, dtype=float)
-        return SlipEvents(*(arr[:, k] for k in range(arr.shape[1])), velocity_threshold=thr)
+        return SlipEvents.from_columns([arr[:, k] for k in range(arr.shape[1])], thr)
 
 
 def detect_slip_events(t: np.ndarray, phi: np.ndarray, v: np.ndarray, tau: np.ndarray, *,

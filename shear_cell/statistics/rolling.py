@@ -114,7 +114,8 @@ class RollingHistogram:
         total = self.counts.sum()
         if total == 0:
             return np.zeros(self.counts.size)
-        return self.counts / (total * np.diff(self.edges))
+        dens: np.ndarray = self.counts / (total * np.diff(self.edges))
+        return dens
 
 
 def gamma_shape_from_log_ratio(s: float | np.ndarray) -> float | np.ndarray:

@@ -1,10 +1,10 @@
 """Zero-order-hold following of stamped motor commands (pure, no rclpy).
 
 :class:`CommandFollower` is the one place that turns a command history
-into :class:`~shear_cell.plate.simulator.Simulator` calls. ``plate_sim``
-uses it live; tests and offline tools replay a recorded ``/motor/command``
-history through it and get the node's trajectory bit for bit (the
-simulator's results do not depend on how ``run`` is chunked).
+into :class:`~shear_cell.plate.simulator.Simulator` calls. The
+``plate_sim`` node uses it live; tests and offline tools replay a recorded
+``motor/command`` history through it and get the node's trajectory bit for
+bit (the simulator's results do not depend on how ``run`` is chunked).
 
 Rules: a command ``(stamp, omega)`` applies from ``stamp`` on
 (``run(stamp)`` then ``set_drive_speed(omega, stamp)``); an exact repeat
@@ -15,9 +15,29 @@ time and counted in :attr:`late`.
 from __future__ import annotations
 
 import bisect
-from typing import Any
+from collections.abc import Iterable
+from typing import Protocol, TypeVar
 
-from shear_cell.nodes.contract import ns_to_s
+from shear_cell.stamps import ns_to_s
+
+__all__ = ["CommandFollower", "Steppable", "replay"]
+
+Part = TypeVar("Part")
+Part_co = TypeVar("Part_co", covariant=True)
+
+
+class Steppable(Protocol[Part_co]):
+    """What a follower drives: :class:`~shear_cell.plate.simulator.Simulator` (``Part`` = GroundTruth)."""
+
+    @property
+    def t(self) -> float:
+        """Current simulated time (s)."""
+
+    def run(self, t_end: float) -> Part_co:
+        """Advance to ``t_end`` (s); return what was simulated."""
+
+    def set_drive_speed(self, omega: float, t_from: float | None = None) -> None:
+        """Zero-order hold ``omega_D = omega`` (rad/s) from ``t_from`` (s) on."""
 
 
 class CommandFollower:
@@ -50,8 +70,12 @@ class CommandFollower:
         """Number of commands not applied yet."""
         return len(self._pending)
 
-    def advance(self, sim: Any, t_end: float) -> list[Any]:
-        """Run ``sim`` to ``t_end`` (s), applying due commands; return the GroundTruth parts."""
+    def next_stamp_ns(self) -> int | None:
+        """Stamp (ns) of the next pending command, None when none is pending."""
+        return self._pending[0][0] if self._pending else None
+
+    def advance(self, sim: Steppable[Part], t_end: float) -> list[Part]:
+        """Run ``sim`` to ``t_end`` (s), applying due commands; return the simulated parts."""
         parts = []
         while self._pending and ns_to_s(self._pending[0][0]) <= t_end:
             stamp_ns, omega = self._pending.pop(0)
@@ -67,10 +91,10 @@ class CommandFollower:
         return parts
 
 
-def replay(sim: Any, commands: list[tuple[int, float]], t_end: float) -> list[Any]:
+def replay(sim: Steppable[Part], commands: Iterable[tuple[int, float]], t_end: float) -> list[Part]:
     """Replay a recorded command history ``[(stamp ns, omega), ...]`` up to ``t_end`` (s).
 
-    Gives the same GroundTruth as ``plate_sim`` when no command was late.
+    Gives the same trajectory as ``plate_sim`` when no command was late.
     """
     follower = CommandFollower()
     for stamp_ns, omega in commands:

@@ -1,6 +1,6 @@
 """Motor drive profiles as zero-order-hold command schedules (pure, no rclpy).
 
-The ``motor`` node turns its parameters into a list of commands
+The ``motor`` node turns a drive profile into a list of commands
 ``(t, omega)``: from simulated time ``t`` (s) on, the motor turns at
 ``omega`` (rad/s). Profiles mirror :class:`shear_cell.scenes.spec.DriveSpec`:
 
@@ -9,6 +9,10 @@ The ``motor`` node turns its parameters into a list of commands
 - ``ramps``: (0, speed) until times[0], then the piecewise-linear profile
   through (times[i], speeds[i]) sampled every ``ramp_step`` seconds (each
   sample held until the next), constant after the last point.
+
+:func:`check_profile` is the one validator of a drive given as motor
+parameters; a drive taken from a scene was validated by the scene schema
+and passes it too (:func:`drive_schedule`).
 """
 from __future__ import annotations
 
@@ -17,6 +21,9 @@ from collections.abc import Sequence
 import numpy as np
 
 from shear_cell.errors import ParameterError
+from shear_cell.scenes.spec import DriveSpec
+
+__all__ = ["PROFILES", "check_profile", "drive_schedule", "schedule"]
 
 PROFILES = ("constant", "steps", "ramps")
 
@@ -25,8 +32,8 @@ def check_profile(profile: str, speed: float, times: Sequence[float], speeds: Se
                   max_speed: float) -> None:
     """Raise :class:`ParameterError` unless the profile is well formed.
 
-    Speeds must lie in [0, max_speed] (rad/s), times be >= 0 and strictly
-    increasing (s), and ``times``/``speeds`` have equal lengths.
+    Speeds must lie in [0, max_speed] (rad/s), times be finite, >= 0 and
+    strictly increasing (s), and ``times``/``speeds`` have equal lengths.
     """
     if profile not in PROFILES:
         raise ParameterError("profile", profile, f"one of {list(PROFILES)}")
@@ -61,7 +68,7 @@ def schedule(profile: str, speed: float, times: Sequence[float] = (), speeds: Se
     if profile == "constant" or not len(times):
         return out
     if profile == "steps":
-        pts = [(float(t), float(w)) for t, w in zip(times, speeds)]
+        pts = [(float(t), float(w)) for t, w in zip(times, speeds, strict=True)]
     else:
         t0, t1 = float(times[0]), float(times[-1])
         n = int(np.floor((t1 - t0) / ramp_step + 1e-9))
@@ -69,5 +76,13 @@ def schedule(profile: str, speed: float, times: Sequence[float] = (), speeds: Se
         if grid[-1] < t1:
             grid = np.append(grid, t1)
         omegas = np.interp(grid, np.asarray(times, float), np.asarray(speeds, float))
-        pts = [(float(t), float(w)) for t, w in zip(grid, omegas)]
+        pts = [(float(t), float(w)) for t, w in zip(grid, omegas, strict=True)]
     return pts if pts[0][0] == 0.0 else out + pts
+
+
+def drive_schedule(drive: DriveSpec, *, ramp_step: float = 0.1,
+                   max_speed: float = 60.0) -> list[tuple[float, float]]:
+    """:func:`schedule` of a scene's drive section (``drive.profile``, ``omega``, ``times``, ``omegas``)."""
+    constant = drive.profile == "constant"
+    return schedule(drive.profile, drive.omega, () if constant else drive.times,
+                    () if constant else drive.omegas, ramp_step=ramp_step, max_speed=max_speed)

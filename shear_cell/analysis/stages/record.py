@@ -1,0 +1,358 @@
+"""Stage 1, the record: encoder chunks -> torque estimate, angle grid, slip events, per-block sums.
+
+Per-sample work (the torque estimator the ``torque_estimator`` node runs,
+the slip detector, velocity histogram, velocity-binned torque sums,
+stationary points, resampling on the plate-angle grid) runs chunk by chunk
+with bounded state, so memory does not grow with the bag's duration except
+for what is kept: the series on the plate-angle grid (torque and velocity,
+16 bytes per grid step: 16 MB per 1000 rad at 1 mrad), the friction grid,
+the event list, and per-sample sums on short plate-angle "base blocks"
+(``BASE_BLOCK_STEPS`` grid steps) that the bootstrap later merges into its
+blocks (the block length depends on the correlation angle, known only at
+the end).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+from shear_cell.analysis.friction_fit import BinnedMeans, VelocityBins
+from shear_cell.analysis.option_fields import chain_post_init, is_int, is_pos, option, require
+from shear_cell.analysis.velocity import StreamingVelocityHistogram, VelocityPDF
+from shear_cell.errors import ParameterError
+from shear_cell.estimator import StreamingAngleResampler, StreamingTorqueEstimator, TorqueEstimate
+from shear_cell.statistics import SlipEvents, StreamingSlipDetector
+from shear_cell.statistics.threshold import velocity_noise_floor
+
+__all__ = ["BASE_BLOCK_STEPS", "Accumulator", "AngleSeries", "EstimatorOptions", "RecordInfo", "slip_threshold"]
+
+#: per-sample sums are kept on plate-angle base blocks of this many grid steps
+BASE_BLOCK_STEPS = 50
+
+
+@dataclass(frozen=True)
+class EstimatorOptions:
+    """Options of the torque estimator, the angle grid and the slip detector."""
+
+    window: int = option(51, "Savitzky-Golay window of the torque estimator (samples, odd, >= 5)")
+    polyorder: int = option(3, "Savitzky-Golay polynomial order, in [2, window)")
+    grid_step: float = option(1e-3, "uniform plate-angle grid of the angle statistics (1 mrad as in the "
+                              "experiment)", "rad")
+    velocity_threshold: float | None = option(
+        None, "a slip starts at v > threshold; null = the encoder's noise floor "
+        "(statistics.threshold.velocity_noise_floor: what quantization alone cannot reach)", "rad/s")
+    release_fraction: float = option(0.5, "a slip ends at v <= release_fraction * threshold (hysteresis), "
+                                     "in [0, 1]")
+    resolution: float | None = option(None, "encoder resolution for the automatic threshold; null = the "
+                                      "bag's scene", "rad")
+    kappa: float | None = option(None, "spring stiffness; null = the bag's scene", "N m/rad")
+    inertia: float | None = option(None, "moment of inertia; null = the bag's scene", "kg m^2")
+    rate: float | None = option(None, "encoder sample rate; null = the scene, else from the stamps", "Hz")
+    chunk_size: int = option(100_000, "messages decoded at a time (memory)")
+
+    def __post_init__(self) -> None:
+        require(self, "window", is_int(self.window, 5) and self.window % 2 == 1, "an odd integer >= 5 (samples)")
+        require(self, "polyorder", is_int(self.polyorder, 2) and self.polyorder < self.window,
+                "an integer in [2, window)")
+        require(self, "grid_step", is_pos(self.grid_step), "a grid step > 0 (rad)")
+        for key in ("velocity_threshold", "resolution", "inertia"):
+            require(self, key, is_pos(getattr(self, key), allow_zero=True, allow_none=True), "null or a value >= 0")
+        for key in ("kappa", "rate"):
+            require(self, key, is_pos(getattr(self, key), allow_none=True), "null or a value > 0")
+        require(self, "release_fraction", is_pos(self.release_fraction, allow_zero=True)
+                and self.release_fraction <= 1, "a fraction in [0, 1]")
+        require(self, "chunk_size", is_int(self.chunk_size, 2), "an integer >= 2")
+        chain_post_init(self, EstimatorOptions)
+
+
+def slip_threshold(opts: EstimatorOptions, resolution: float | None, rate: float) -> float:
+    """The velocity threshold (rad/s): the option, else the noise floor of the encoder ``resolution`` (rad).
+
+    Raises
+    ------
+    ParameterError
+        Neither a threshold nor a resolution.
+    """
+    if opts.velocity_threshold is not None:
+        return float(opts.velocity_threshold)
+    res = opts.resolution if opts.resolution is not None else resolution
+    if res is None:
+        raise ParameterError("analysis.velocity_threshold", None,
+                             "a threshold (rad/s), or an encoder resolution to derive it from "
+                             "(--set resolution=3e-5, options.resolution or the bag's scene)")
+    return velocity_noise_floor(res, rate, opts.window, opts.polyorder)
+
+
+@dataclass(frozen=True)
+class AngleSeries:
+    """Series on the uniform plate-angle grid.
+
+    Attributes
+    ----------
+    phi : ndarray
+        Grid angles k * step (rad).
+    tau : ndarray
+        Estimated torque (N m).
+    v : ndarray
+        Estimated plate velocity (rad/s).
+    step : float
+        Grid step (rad).
+    t : ndarray
+        Time the plate first reached each grid angle (s).
+    stretch : ndarray
+        Smoothed spring stretch theta_D - phi there (rad).
+    """
+
+    phi: np.ndarray
+    tau: np.ndarray
+    v: np.ndarray
+    step: float
+    t: np.ndarray
+    stretch: np.ndarray
+
+    def __len__(self) -> int:
+        return int(self.phi.size)
+
+
+@dataclass(frozen=True)
+class RecordInfo:
+    """What was analysed: constants, sample counts, spans (SI units).
+
+    Attributes
+    ----------
+    kappa, inertia, rate : float
+        N m/rad, kg m^2, Hz.
+    velocity_threshold, release_threshold : float
+        Slip start / end levels (rad/s).
+    n_samples : int
+        Encoder samples.
+    duration : float
+        Time span (s).
+    phi_first, phi_last : float
+        Plate angle at the first and last sample (rad).
+    """
+
+    kappa: float
+    inertia: float
+    rate: float
+    velocity_threshold: float
+    release_threshold: float
+    n_samples: int
+    duration: float
+    phi_first: float
+    phi_last: float
+
+    @property
+    def angle_span(self) -> float:
+        """Plate travel (rad)."""
+        return self.phi_last - self.phi_first
+
+
+@dataclass(frozen=True)
+class BaseBlockSums:
+    """Per-sample sums on base blocks of ``length`` rad from ``origin``: moving and total samples,
+    and velocity-binned (count, sum v, sum tau, sum tau^2) of the moving samples, shape (blocks, bins, 4)."""
+
+    origin: float
+    length: float
+    samples: np.ndarray
+    moving: np.ndarray
+    binned: np.ndarray
+
+    def centres(self) -> np.ndarray:
+        """Plate angle at the centre of each base block (rad)."""
+        return self.origin + (np.arange(self.samples.size) + 0.5) * self.length
+
+
+def _cat(parts: list[np.ndarray]) -> np.ndarray:
+    return np.concatenate(parts) if parts else np.empty(0)
+
+
+class _GrowingBlocks:
+    """Dense per-base-block arrays of shape (blocks, cells, columns) that grow with the plate angle."""
+
+    def __init__(self, cells: int, columns: int) -> None:
+        self.cells, self.columns = cells, columns
+        self.data = np.zeros((0, cells, columns))
+
+    def add(self, block: np.ndarray, cell: np.ndarray, values: np.ndarray) -> None:
+        """Add ``values`` (n, columns) at (block, cell) pairs (bincount per column, no python loop per item)."""
+        if block.size == 0:
+            return
+        lo, hi = int(block.min()), int(block.max()) + 1
+        if hi > self.data.shape[0]:
+            new = np.zeros((max(hi, 2 * self.data.shape[0]), self.cells, self.columns))
+            new[: self.data.shape[0]] = self.data
+            self.data = new
+        flat = (block - lo) * self.cells + cell
+        size = (hi - lo) * self.cells
+        for c in range(self.columns):
+            self.data[lo:hi, :, c] += np.bincount(flat, values[:, c], minlength=size).reshape(hi - lo, self.cells)
+
+    def used(self, n: int) -> np.ndarray:
+        """The first ``n`` blocks (zero-padded)."""
+        if self.data.shape[0] >= n:
+            return self.data[:n].copy()
+        return np.concatenate([self.data, np.zeros((n - self.data.shape[0], self.cells, self.columns))])
+
+
+class Accumulator:
+    """Per-sample streaming stage: bounded state, fed with encoder chunks (s, rad, rad).
+
+    Parameters
+    ----------
+    kappa, inertia, rate, threshold : float
+        N m/rad, kg m^2, Hz, rad/s.
+    opts : EstimatorOptions
+    friction_grid_step : float or None
+        Angle step of the likelihood grid (rad); None: no likelihood grid kept.
+    friction_edges : ndarray
+        Velocity bin edges of the binned friction means (rad/s).
+    """
+
+    def __init__(self, kappa: float, inertia: float, rate: float, threshold: float, opts: EstimatorOptions,
+                 friction_grid_step: float | None, friction_edges: np.ndarray) -> None:
+        self.kappa, self.inertia, self.rate, self.thr = float(kappa), float(inertia), float(rate), float(threshold)
+        self.release = self.thr * opts.release_fraction
+        self.est = StreamingTorqueEstimator(kappa, inertia, opts.window, opts.polyorder, rate)
+        self.det = StreamingSlipDetector(self.thr, self.release)
+        self._runs = 0
+        self.grid = StreamingAngleResampler(opts.grid_step, 3)
+        self.grid_step = float(opts.grid_step)
+        self.fgrid = StreamingAngleResampler(friction_grid_step, 2) if friction_grid_step is not None else None
+        self.f_tau: list[np.ndarray] = []
+        self.f_v: list[np.ndarray] = []
+        self.f_phi0 = math.nan
+        self.vel = StreamingVelocityHistogram(threshold=self.thr)
+        self.fric = BinnedMeans(friction_edges)
+        self.events: list[SlipEvents] = []
+        self.g_phi: list[np.ndarray] = []
+        self.g_tau: list[np.ndarray] = []
+        self.g_v: list[np.ndarray] = []
+        self.g_t: list[np.ndarray] = []
+        self.g_s: list[np.ndarray] = []
+        self.stat_tau: list[np.ndarray] = []
+        self.stat_phi: list[np.ndarray] = []
+        self._carry: tuple[float, float, bool, float, float] | None = None   # t, acc, moving, tau, phi
+        self.base_len = BASE_BLOCK_STEPS * self.grid_step
+        self.base_origin = math.nan
+        nb = friction_edges.size - 1
+        self._counts = _GrowingBlocks(1, 2)
+        self._binned = _GrowingBlocks(nb, 4)
+        self.n = 0
+        self.t_first = math.nan
+        self.t_last = math.nan
+        self.phi_first = math.nan
+        self.phi_last = math.nan
+
+    def push(self, t: np.ndarray, theta_d: np.ndarray, phi: np.ndarray) -> None:
+        """Add encoder samples (s, rad, rad) in time order."""
+        if t.size == 0:
+            return
+        if self.n == 0:
+            self.t_first, self.phi_first = float(t[0]), float(phi[0])
+        self.n += t.size
+        self.t_last, self.phi_last = float(t[-1]), float(phi[-1])
+        self._consume(self.est.push(t, theta_d, phi))
+
+    def finish(self) -> None:
+        """Flush the estimator's last samples."""
+        self._consume(self.est.flush())
+
+    def _consume(self, e: TorqueEstimate) -> None:
+        if len(e) == 0:
+            return
+        self.events.append(self.det.push(e.t, e.phi, e.v, e.tau))
+        self.vel.push(e.v)
+        moving = self.det.moving
+        prev = np.concatenate([[self._carry[2] if self._carry else False], moving[:-1]])
+        run = self._runs + np.cumsum(moving & ~prev)
+        self._runs = int(run[-1])
+        self.fric.push(e.v[moving], e.tau[moving], run[moving])
+        self._base_sums(e, moving)
+        g = self.grid.push(e.phi, e.t, e.tau, e.v, e.stretch)
+        self.g_phi.append(g.phi)
+        self.g_tau.append(g.values[0])
+        self.g_v.append(g.values[1])
+        self.g_s.append(g.values[2])
+        self.g_t.append(g.t)
+        if self.fgrid is not None:
+            fg = self.fgrid.push(e.phi, e.t, e.tau, e.v)
+            if fg.phi.size and not math.isfinite(self.f_phi0):
+                self.f_phi0 = float(fg.phi[0])
+            self.f_tau.append(fg.values[0])
+            self.f_v.append(fg.values[1])
+        self._stationary(e, moving)
+
+    def _base_sums(self, e: TorqueEstimate, moving: np.ndarray) -> None:
+        if not math.isfinite(self.base_origin):
+            self.base_origin = float(e.phi[0])
+        b = np.maximum(np.floor((e.phi - self.base_origin) / self.base_len), 0).astype(np.intp)
+        self._counts.add(b, np.zeros(b.size, dtype=np.intp), np.column_stack([np.ones(b.size), moving]))
+        bins = np.searchsorted(self.fric.edges, e.v, side="right") - 1
+        ok = moving & (bins >= 0) & (bins < self.fric.edges.size - 1)
+        tau = e.tau[ok]
+        self._binned.add(b[ok], bins[ok], np.column_stack([np.ones(tau.size), e.v[ok], tau, tau * tau]))
+
+    def _stationary(self, e: TorqueEstimate, moving: np.ndarray) -> None:
+        """Stationary points of velocity (phi'' = 0) while slipping; the carry links chunks."""
+        t, acc, tau, phi = e.t, e.acc, e.tau, e.phi
+        if self._carry is not None:
+            c = self._carry
+            t = np.concatenate([[c[0]], t])
+            acc = np.concatenate([[c[1]], acc])
+            moving = np.concatenate([[c[2]], moving])
+            tau = np.concatenate([[c[3]], tau])
+            phi = np.concatenate([[c[4]], phi])
+        i = np.flatnonzero((acc[:-1] * acc[1:] < 0) & moving[:-1] & moving[1:])
+        f = acc[i] / (acc[i] - acc[i + 1])
+        self.stat_tau.append(tau[i] + f * (tau[i + 1] - tau[i]))
+        self.stat_phi.append(phi[i] + f * (phi[i + 1] - phi[i]))
+        self._carry = (float(t[-1]), float(acc[-1]), bool(moving[-1]), float(tau[-1]), float(phi[-1]))
+
+    # ---- results ------------------------------------------------------------------------------------------
+
+    def record(self) -> RecordInfo:
+        """Constants and spans of what was pushed."""
+        return RecordInfo(self.kappa, self.inertia, self.rate, self.thr, self.release, self.n,
+                          self.t_last - self.t_first, self.phi_first, self.phi_last)
+
+    def series(self) -> AngleSeries:
+        """The torque and velocity on the plate-angle grid."""
+        return AngleSeries(_cat(self.g_phi), _cat(self.g_tau), _cat(self.g_v), self.grid_step, _cat(self.g_t),
+                           _cat(self.g_s))
+
+    def slip_events(self) -> SlipEvents:
+        """Every completed slip event."""
+        return SlipEvents.concat(self.events, velocity_threshold=self.thr)
+
+    def stationary(self) -> tuple[np.ndarray, np.ndarray]:
+        """(plate angle rad, torque N m) at the stationary points of velocity while slipping."""
+        return _cat(self.stat_phi), _cat(self.stat_tau)
+
+    def friction_grid(self) -> tuple[np.ndarray, np.ndarray, float]:
+        """(torque N m, velocity rad/s, angle of the first point rad) on the likelihood grid."""
+        return _cat(self.f_tau), _cat(self.f_v), self.f_phi0
+
+    def binned(self, min_count: int) -> VelocityBins:
+        """Velocity-binned mean torque of the slip samples (bins with >= ``min_count`` samples)."""
+        return self.fric.result(min_count)
+
+    def velocity_pdf(self) -> VelocityPDF:
+        """Velocity histogram, mean and moving fraction (uniform in time).
+
+        Raises
+        ------
+        AnalysisError
+            No samples.
+        """
+        return self.vel.result()
+
+    def base_blocks(self) -> BaseBlockSums:
+        """Per-base-block sample counts and binned sums (see the module docstring)."""
+        used = np.flatnonzero(self._counts.data[:, 0, 0] > 0)
+        n = int(used[-1]) + 1 if used.size else 0
+        counts = self._counts.used(n)[:, 0, :]
+        return BaseBlockSums(self.base_origin, self.base_len, counts[:, 0], counts[:, 1], self._binned.used(n))

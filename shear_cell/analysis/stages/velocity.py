@@ -1,0 +1,90 @@
+"""Stage: plate velocity distribution (uniform in time), mean velocity and moving fraction.
+
+``velocity.mean`` is the plate travel over a time window divided by its
+duration. The plate angle is the drive angle minus the spring stretch,
+phi = theta_D - s, so the window's mean velocity differs from the drive's
+mean speed by (s_end - s_start) / window: the windows start and end where
+the stretch is statistically alike, and the error is the spread of that
+difference (``stretch_bound``), whatever the correlation of the slips:
+
+- stick-slip (at least ``min_events`` slips): from the first to the last
+  slip start; the stretch there is (tau_start + I phi'') / kappa, its
+  difference has standard deviation sqrt(2) std(tau_start) / kappa;
+- otherwise: from the first grid angle where the stretch reaches its median
+  (after the spring has loaded) to the end; error std(stretch) / window.
+
+``velocity.moving_fraction`` (the fraction of samples with v above the slip
+threshold) is block-bootstrapped over plate-angle blocks (time in each block).
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import stats
+
+from shear_cell.analysis.results import Estimate
+from shear_cell.analysis.stages.record import AngleSeries, BaseBlockSums
+from shear_cell.analysis.uncertainty import BlockPlan, interval
+from shear_cell.analysis.velocity import VelocityPDF
+from shear_cell.statistics import SlipEvents
+
+__all__ = ["VelocityResult", "mean_velocity", "run_velocity"]
+
+
+@dataclass(frozen=True)
+class VelocityResult:
+    """Velocity statistics.
+
+    Attributes
+    ----------
+    pdf : VelocityPDF or None
+        Histogram of the moving samples (figures).
+    mean : Estimate
+        Mean plate velocity (rad/s).
+    moving_fraction : Estimate
+        Fraction of time with v > threshold.
+    """
+
+    pdf: VelocityPDF | None
+    mean: Estimate
+    moving_fraction: Estimate
+
+    def flat(self) -> dict[str, object]:
+        """results.json entries (``velocity.*``)."""
+        return {**self.mean.flat("velocity.mean"), **self.moving_fraction.flat("velocity.moving_fraction")}
+
+
+def mean_velocity(grid: AngleSeries, events: SlipEvents, *, kappa: float, confidence: float,
+                  min_events: int) -> Estimate:
+    """Mean plate velocity (rad/s) between statistically alike stretches (module docstring)."""
+    z = float(stats.norm.ppf(0.5 + confidence / 2))
+    if len(events) >= max(min_events, 2):
+        dt = float(events.t_start[-1] - events.t_start[0])
+        if dt > 0:
+            v = float(events.phi_start[-1] - events.phi_start[0]) / dt
+            err = math.sqrt(2.0) * float(np.std(events.tau_start)) / kappa / dt
+            return Estimate.make(v, err, (v - z * err, v + z * err), "stretch_bound")
+    if len(grid) < 2:
+        return Estimate.unresolved("no_data", f"{len(grid)} grid points: no mean velocity")
+    a = int(np.argmax(grid.stretch >= np.median(grid.stretch)))
+    dt = float(grid.t[-1] - grid.t[a])
+    if not dt > 0:
+        return Estimate.unresolved("no_data", "the stretch reaches its median only at the end of the record")
+    v = float(grid.phi[-1] - grid.phi[a]) / dt
+    err = float(np.std(grid.stretch[a:])) / dt
+    return Estimate.make(v, err, (v - z * err, v + z * err), "stretch_bound")
+
+
+def run_velocity(pdf: VelocityPDF | None, grid: AngleSeries, events: SlipEvents, base: BaseBlockSums,
+                 plan: BlockPlan, *, kappa: float, confidence: float, min_events: int) -> VelocityResult:
+    """The velocity stage from the record's histogram, grid, events and per-base-block sample counts."""
+    mean = mean_velocity(grid, events, kappa=kappa, confidence=confidence, min_events=min_events)
+    if pdf is None or base.samples.size == 0:
+        return VelocityResult(pdf, mean, Estimate.unresolved("no_data", "no velocity samples"))
+    blk = plan.index(base.centres())
+    tot = np.bincount(blk, base.samples, minlength=plan.count)
+    mov = np.bincount(blk, base.moving, minlength=plan.count)
+    reps = (plan.weights @ mov) / (plan.weights @ tot) if plan.resolved else np.empty(0)
+    return VelocityResult(pdf, mean, interval(pdf.moving_fraction, reps, plan))
