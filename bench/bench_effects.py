@@ -169,11 +169,11 @@ print(json.dumps({{"cpu": cpu, "rss_mib": resource.getrusage(resource.RUSAGE_SEL
 """
 
 
-def scaling(base: float, tmp: Path) -> list[list[Any]]:
+def scaling(base: float, tmp: Path, factors: tuple[int, ...] = (1, 10, 100)) -> list[list[Any]]:
     rows = []
     code = CHILD.format(root=str(ROOT))
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
-    for factor in (1, 10, 100):
+    for factor in factors:
         duration = base * factor
         out = tmp / f"scale{factor}"
         proc = subprocess.run([sys.executable, "-c", code, repr(duration), str(out)], capture_output=True,
@@ -201,7 +201,7 @@ def main() -> int:
     enc = encoder_costs(min(args.model_duration, 200.0))
     with tempfile.TemporaryDirectory(prefix="bench_effects_") as tmp:
         rec = recording_costs(args.record_duration, Path(tmp))
-        scale = scaling(args.base, Path(tmp))
+        scale = scaling(args.base, Path(tmp), (1,) if args.smoke else (1, 10, 100))
     body = "\n".join([
         (f"1. The model, {args.model_duration:g} s of the `paper` scene per variant (seed 1; simulator only, "
         "ground truth in memory):"),

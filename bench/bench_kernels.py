@@ -37,6 +37,7 @@ sys.path.insert(0, str(ROOT / "bench"))
 import benchlib
 
 from shear_cell.plate import Simulator
+from shear_cell.plate.convergence import simulate_stick_slip
 from shear_cell.plate.landscape import Landscape
 from shear_cell.scenes import SceneWarning, load_scene
 from shear_cell.scenes.spec import (
@@ -169,6 +170,16 @@ def main() -> int:
         tr = sim.pop_transitions()
         sticks.append([name, day, c, int(tr.detach.sum()), float(np.mean(gt.stuck))])
         print("stick", sticks[-1], flush=True)
+    # the same day at other schemes and steps: which slips the step decides
+    day_runs = []
+    for scheme, dt in ((("rk4", 1e-4), ("euler", 8e-4)) if smoke else
+                       (("rk4", 2.5e-5), ("rk4", 1e-4), ("rk2", 4e-4), ("euler", 4e-4), ("euler", 8e-4))):
+        sc = load_scene("paper", ["drive.omega=1e-5", "output.rate=1"])
+        r = simulate_stick_slip(sc, day, seed=1, scheme=scheme, dt=dt)
+        day_runs.append([scheme, dt, r.cpu, r.sizes.size, int(np.count_nonzero(r.sizes >= 1e-4)),
+                         int(np.count_nonzero(r.sizes >= 1e-3)),
+                         float(np.mean(r.durations[r.sizes >= 1e-3])) if np.any(r.sizes >= 1e-3) else math.nan])
+        print("day", day_runs[-1], flush=True)
     stick_only = load_scene("coulomb", ["drive.omega=1e-5", "output.rate=1000"])
     t_hold = 200.0 if smoke else 2000.0  # the first detachment is at 3056 s: all stuck
     c_hold, _ = cpu_run(stick_only, t_hold)
@@ -209,6 +220,13 @@ def main() -> int:
         "",
         benchlib.md_table(["scene", "simulated (s)", "CPU (s)", "slips", "stuck fraction"], sticks),
         "",
+        ("The same day of `paper` at other schemes and steps (slips: every interval of v > 0; the creep "
+         "micro-slips below 1e-4 rad are decided by the step, the larger slips agree within their counting "
+         "noise):"),
+        "",
+        benchlib.md_table(["scheme", "dt (s)", "CPU (s)", "slips", "size >= 1e-4 rad", "size >= 1e-3 rad",
+                           "mean duration, size >= 1e-3 (s)"], day_runs),
+        "",
         (f"One ground-truth sample inside a stick costs {per_sample * 1e9:.0f} ns (coulomb scene, 1 kHz, "
         f"{t_hold:g} s all stuck), so a day at 1 kHz is {per_sample * DAY * 1000:.1f} s of output alone, "
         "whatever the integrator."),
@@ -227,7 +245,8 @@ def main() -> int:
                         "< 1 s of compute", f"{paper_day[2]:.3g} s ({paper_day[3]} slips, stuck "
                         f"{100 * paper_day[4]:.2f} %)", None if smoke else paper_day[2] < 1.0,
                         "the sticks cost O(1); the time left is the slips (rk4, dt 1e-4 s, 4 landscape queries "
-                        "per step)"),
+                        "per step); " + "; ".join(f"{r[0]} dt {r[1]:g} s: {r[2]:.3g} s" for r in day_runs
+                                                   if (r[0], r[1]) != ("rk4", 1e-4))),
         benchlib.Target(11, 4, "overdamped stepper vs rk4 on the same slip (CPU per simulated second)",
                         "<= 1x", f"{c_od / c_rk4:.2f}x", None if smoke else c_od / c_rk4 <= 1.0,
                         "was ~70x: stop location by bisection and Zeno-like re-detachments"),

@@ -49,6 +49,8 @@ from shear_cell.scenes.spec import Scene
 BENCH_PROTOCOL = 1
 SCHEMES = ("euler", "rk2", "rk4")
 SEED = 5
+WEAK_KEYS = ("strong_rel_err", "rate_per_s_rel_err", "mean_duration_s_rel_err", "mean_size_rad_rel_err",
+             "duration_ks", "big_rate_per_s_rel_err", "big_mean_duration_s_rel_err", "mean_velocity_err")
 
 
 def _slope(x: list[float], y: list[float]) -> float:
@@ -104,10 +106,17 @@ def deterministic(smoke: bool) -> dict:
             "rows": rows, "orders": orders, "solve_ivp": ivp}
 
 
+#: second event definition: slips of at least this size (rad), without the creep micro-slips
+BIG_SLIP = 1e-4
+
+
 def _weak_stats(run: StickSlipRun, t_end: float, omega: float) -> dict[str, float]:
     d = run.durations
+    big = run.sizes >= BIG_SLIP
     return {"rate_per_s": d.size / t_end, "mean_duration_s": float(np.mean(d)) if d.size else math.nan,
             "mean_size_rad": float(np.mean(run.sizes)) if d.size else math.nan,
+            "big_rate_per_s": float(np.count_nonzero(big)) / t_end,
+            "big_mean_duration_s": float(np.mean(d[big])) if np.any(big) else math.nan,
             "mean_velocity_ratio": float((run.phi[-1] - run.phi[0]) / (run.t[-1] - run.t[0]) / omega)}
 
 
@@ -122,7 +131,8 @@ def _ks(a: np.ndarray, b: np.ndarray) -> float:
 
 def _weak_errors(run: StickSlipRun, ref: StickSlipRun, t_end: float, omega: float) -> dict[str, float]:
     a, b = _weak_stats(run, t_end, omega), _weak_stats(ref, t_end, omega)
-    out = {f"{k}_rel_err": abs(a[k] / b[k] - 1.0) for k in ("rate_per_s", "mean_duration_s", "mean_size_rad")}
+    out = {f"{k}_rel_err": abs(a[k] / b[k] - 1.0)
+           for k in ("rate_per_s", "mean_duration_s", "mean_size_rad", "big_rate_per_s", "big_mean_duration_s")}
     out["mean_velocity_err"] = abs(a["mean_velocity_ratio"] - b["mean_velocity_ratio"])
     out["duration_ks"] = _ks(run.durations, ref.durations)
     return out
@@ -221,7 +231,8 @@ def _figure(det: dict, sto: dict, report: Path | None) -> str:
 def _recommend(sto: dict) -> tuple[dict | None, str]:
     """Cheapest (scheme, dt) whose weak errors are within 2x the noise floor (and 5 % absolute)."""
     floor = sto["noise_floor"]
-    keys = ("rate_per_s_rel_err", "mean_duration_s_rel_err", "mean_size_rad_rel_err", "duration_ks")
+    keys = ("rate_per_s_rel_err", "mean_duration_s_rel_err", "mean_size_rad_rel_err", "duration_ks",
+            "big_rate_per_s_rel_err", "big_mean_duration_s_rel_err")
     ok = [r for r in sto["rows"] if all(r[k] <= max(2 * floor[k], 0.05) for k in keys)]
     if not ok:
         return None, "no configuration is within the noise floor"
@@ -233,7 +244,7 @@ def _recommend(sto: dict) -> tuple[dict | None, str]:
 def main() -> int:
     ap = argparse.ArgumentParser(description=(__doc__ or "").splitlines()[0])
     benchlib.add_report_args(ap)
-    ap.add_argument("--weak-duration", type=float, default=2000.0, help="simulated s of the weak-error runs")
+    ap.add_argument("--weak-duration", type=float, default=10000.0, help="simulated s of the weak-error runs")
     ap.add_argument("--out", type=Path, default=None, help="also write work_precision.json here")
     args = ap.parse_args()
     det = deterministic(args.smoke)
@@ -281,19 +292,18 @@ def main() -> int:
         "plate on the rough landscape is decided differently, so later slips are not comparable one by one). "
         f"Weak errors over {sto['t_weak']:g} s ({sto['ref_slips']} slips in the finest run): relative errors "
         "of the event rate, mean slip duration and size, the Kolmogorov-Smirnov distance of the duration "
-        "distributions, and the error of <phi'>/omega_D; slips are the exact intervals of v > 0 (threshold 0). "
+        "distributions, and the error of <phi'>/omega_D; slips are the exact intervals of v > 0 (threshold 0), "
+        f"and, as a second event definition, only those of size >= {BIG_SLIP:g} rad (no creep micro-slips). "
         "The noise floor is the same comparison between two converged runs (rk4 at the reference dt and "
         "0.1 % below it): differences below it are not resolved."),
         "",
         benchlib.md_table(["scheme", "dt (s)", "CPU per sim. s (ms)", "strong rel err", "rate err", "mean dur err",
-                           "mean size err", "KS durations", "<v>/omega err"],
+                           "mean size err", "KS durations", "rate err, size >= 1e-4", "mean dur err, size >= 1e-4",
+                           "<v>/omega err"],
                           [["noise floor", sto["dt_ref"], sto["ref_cpu_s"] / sto["t_weak"] * 1e3,
-                            sto["noise_floor"]["strong_rel_err"], sto["noise_floor"]["rate_per_s_rel_err"],
-                            sto["noise_floor"]["mean_duration_s_rel_err"], sto["noise_floor"]["mean_size_rad_rel_err"],
-                            sto["noise_floor"]["duration_ks"], sto["noise_floor"]["mean_velocity_err"]]]
-                          + [[r["scheme"], r["dt_s"], r["cpu_per_sim_s"] * 1e3, r["strong_rel_err"],
-                              r["rate_per_s_rel_err"], r["mean_duration_s_rel_err"], r["mean_size_rad_rel_err"],
-                              r["duration_ks"], r["mean_velocity_err"]] for r in sto["rows"]]),
+                            *(sto["noise_floor"][k] for k in WEAK_KEYS)]]
+                          + [[r["scheme"], r["dt_s"], r["cpu_per_sim_s"] * 1e3, *(r[k] for k in WEAK_KEYS)]
+                             for r in sto["rows"]]),
         "",
         "Measured strong orders (first slip sizes): " + ", ".join(
             f"{s} {v:.2f}" for s, v in sto["strong_orders"].items()) + ".",

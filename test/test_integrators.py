@@ -234,3 +234,19 @@ def test_event_buffer_and_landscape_ring_grow():
                         record_transitions=True)
     stop_go.run(1500.0)
     assert len(stop_go.pop_transitions()) > 1024
+
+
+@pytest.mark.parametrize("overrides", [["integrator.scheme=euler", "integrator.dt=8e-4"], []])
+def test_transitions_alternate_on_rough_landscapes(overrides):
+    # detach, stop, detach, ...: also where a barrier holds the plate right after a detachment
+    # (euler on the paper scene) and in the overdamped ABBM regime, which stops at many steps
+    from shear_cell.scenes import load_scene
+
+    scene = load_scene("abbm") if not overrides else load_scene("paper", ["drive.omega=0.05", *overrides])
+    sim = Simulator(scene, seed=3, record_transitions=True)
+    gt = sim.run(300.0 if overrides else 600.0)  # abbm: first detachment at tau0 / (kappa omega_D) = 333 s
+    tr = sim.pop_transitions()
+    assert len(tr) > 20
+    assert np.all(tr.detach[0::2]) and not np.any(tr.detach[1::2]) and np.all(np.diff(tr.t) >= 0)
+    assert np.all(np.diff(tr.phi) >= 0) and np.all(tr.phi[1::2] - tr.phi[0::2][: tr.phi[1::2].size] >= 0)
+    assert np.all(gt.v >= 0)

@@ -8,12 +8,16 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import functools
 import importlib
 import os
 import sys
+import warnings
 from collections.abc import Sequence
+from typing import TextIO
 
 from shear_cell.errors import ShearCellError
+from shear_cell.scenes import SceneWarning
 
 VERBS = ("scenes", "simulate", "analyze", "bringup", "sweep", "demo", "bag")
 
@@ -34,9 +38,22 @@ def build_parser() -> argparse.ArgumentParser:
 EXIT_INTERRUPTED = 130
 
 
+def _show_warning(message: Warning | str, category: type[Warning], filename: str, lineno: int,
+                  file: TextIO | None = None, line: str | None = None, *, verb: str) -> None:
+    """Warnings of the package as one plain line (``shear-cell VERB: warning: ...``), others as Python prints them."""
+    if issubclass(category, SceneWarning):
+        print(f"shear-cell {verb}: warning: {message}", file=file or sys.stderr)
+    else:
+        _python_showwarning(message, category, filename, lineno, file, line)
+
+
+_python_showwarning = warnings.showwarning
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     """Entry point; returns the process exit code (2 on bad input, 130 on Ctrl-C)."""
     args = build_parser().parse_args(argv)
+    warnings.showwarning = functools.partial(_show_warning, verb=args.verb)
     try:
         return int(args.func(args) or 0)
     except ShearCellError as err:

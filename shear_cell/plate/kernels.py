@@ -322,7 +322,7 @@ def _seg_at(tk: np.ndarray, k: int, t: float) -> int:
     return k
 
 
-@njit(cache=True)
+@njit(cache=True, inline="always")
 def _emit(out: np.ndarray, n: int, m: Model, drv: DriveArrays, k: int, t: float, s: float, phi: float,
           v: float, stuck: bool, ts: float) -> None:
     """Write sample row ``n`` at time ``t`` inside drive segment ``k``."""
@@ -385,6 +385,8 @@ def advance(st: np.ndarray, m: Model, drv: DriveArrays, land: LandscapeState, pe
     t_ref = st[ST_TREF]
     s_ref = st[ST_SREF]
     fresh = st[ST_FRESH] != 0.0
+    t_det = -1.0  # detachment time of the current stick, once known
+    ts = 0.0
     kseg = seg_index(tk, t)
     nseg = tk.size
     status = OK
@@ -392,14 +394,12 @@ def advance(st: np.ndarray, m: Model, drv: DriveArrays, land: LandscapeState, pe
     while k <= k1:
         t_s = k * period
         if stuck:
-            ts = _tau_s(land, phi)
-            if math.isnan(ts):
-                status = LEFT_WINDOW
-                break
-            need = (tau_thr + ts) / kappa - s_ref
-            t_det = reach_time(tk, wk, sk, t_ref, need)
-            if t_det < t:
-                t_det = t
+            if t_det < 0.0:  # once per stick (and per call): phi and the drive are fixed meanwhile
+                ts = _tau_s(land, phi)
+                if math.isnan(ts):
+                    status = LEFT_WINDOW
+                    break
+                t_det = max(reach_time(tk, wk, sk, t_ref, (tau_thr + ts) / kappa - s_ref), t)
             if t_det >= t_s:
                 s = s_ref + integral(tk, wk, sk, t_ref, t_s)
                 t = t_s
@@ -410,6 +410,7 @@ def advance(st: np.ndarray, m: Model, drv: DriveArrays, land: LandscapeState, pe
                 continue
             s = s_ref + integral(tk, wk, sk, t_ref, t_det)
             t = t_det
+            t_det = -1.0
             v = 0.0
             stuck = False
             fresh = True
@@ -488,17 +489,23 @@ def advance(st: np.ndarray, m: Model, drv: DriveArrays, land: LandscapeState, pe
             break
         if k > k1 and k1 * period < t_end:
             break  # the run ends inside this step: keep its start, retake it next time
-        if recording and not held:
+        if recording:
             # a detachment is recorded with the first step that moves the plate,
-            # so a detachment held by a barrier right ahead is no slip at all
-            if n_ev + int(fresh) + int(stop) > ev.shape[0]:
+            # so a detachment held by a barrier right ahead is no slip at all;
+            # a slip held mid-way stops where it is
+            rec_det = fresh and not held
+            rec_stop = stop and not (held and fresh)
+            if n_ev + int(rec_det) + int(rec_stop) > ev.shape[0]:
                 status = EVENTS_FULL
                 break
-            if fresh:
+            if rec_det:
                 _record(ev, n_ev, t, KIND_DETACH, phi, s)
                 n_ev += 1
-            if stop:
-                _record(ev, n_ev, t_end, KIND_STOP, p1, s1)
+            if rec_stop:
+                if held:
+                    _record(ev, n_ev, t, KIND_STOP, phi, s)
+                else:
+                    _record(ev, n_ev, t_end, KIND_STOP, p1, s1)
                 n_ev += 1
         t = t_end
         s = s1

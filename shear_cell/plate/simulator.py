@@ -1,9 +1,10 @@
-"""Offline simulator of the shear cell: the contract of COMMON.md.
+"""Simulator of the shear cell: scene in, ground-truth samples out.
 
 :class:`Simulator` builds the stepper from only the effects a scene switches
 on (a scene without noise draws no random numbers; ``plate.inertia = 0``
 selects the overdamped stepper) and advances it in chunks; the ground-truth
-samples at ``k / output.rate`` come back as a :class:`GroundTruth`.
+samples at ``k / output.rate`` come back as a :class:`GroundTruth`, and on
+request the exact detachment and stop times as :class:`Transitions`.
 
 Initial state (t = 0): spring relaxed (stretch 0), plate at phi = 0, at
 rest and stuck; it detaches when the stick rule says so.
