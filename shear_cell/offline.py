@@ -41,6 +41,7 @@ from shear_cell.errors import BagError, ParameterError
 from shear_cell.progress import Progress
 from shear_cell.recording import messages as M  # noqa: N812 (M: the message module)
 from shear_cell.recording import topics as T  # noqa: N812 (T: the topic contract)
+from shear_cell.recording.mcap_writer import CHUNKINGS
 from shear_cell.recording.writer import SCENE_KEY, SEED_KEY, BagWriter
 from shear_cell.scenes import scene_to_yaml, validate_scene
 from shear_cell.scenes.spec import Scene
@@ -92,11 +93,15 @@ class Recording:
         The simulation and the encoder always use every ground-truth sample.
     compression : {'zstd', 'lz4', 'none'}, optional
         MCAP chunk compression (default zstd); sqlite3: none.
+    chunking : {'auto', 'time', 'topic'}
+        Which topics share an MCAP chunk (:class:`~shear_cell.recording.writer.BagWriter`;
+        'auto' = 'time' here: chunks cut by simulated time, all topics together).
     """
 
     groups: tuple[str, ...] = ("encoder", "ground_truth", "clock")
     ground_truth_rate: float | None = None
     compression: str | None = None
+    chunking: str = "auto"
 
     def topics(self) -> tuple[str, ...]:
         """The recorded topics, in :data:`TOPIC_ORDER`."""
@@ -121,6 +126,8 @@ class Recording:
         if unknown or not self.groups:
             raise ParameterError("record", ",".join(self.groups),
                                  f"a comma-separated subset of {', '.join(GROUPS)}")
+        if self.chunking not in CHUNKINGS:
+            raise ParameterError("chunking", self.chunking, "one of " + ", ".join(CHUNKINGS))
         self.decimation(output_rate)
 
 
@@ -435,7 +442,8 @@ def simulate_to_bag(scene: Scene, seed: int, duration: float, out: str | Path, *
     times: dict[str, float] = {}
     clock = time.perf_counter
     with BagWriter(out, "sqlite3" if storage == "sqlite3" else "mcap", metadata=meta,
-                   compression=record.compression) as bag, \
+                   compression=record.compression,
+                   chunking="time" if record.chunking == "auto" else record.chunking) as bag, \
             Progress(duration, "simulate", unit="s", enabled=progress) as bar:
         for topic in topics:
             bag.add_contract_topic(topic)

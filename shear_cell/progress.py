@@ -1,18 +1,25 @@
-"""Progress of a long task on stderr (no dependency): a bar on a terminal, log lines elsewhere.
+"""Progress of long tasks (no dependency): a bar on a terminal, log lines elsewhere, a heartbeat.
 
-On a terminal the bar is redrawn at most every ``min_interval`` seconds of
-wall time. When the stream is not a terminal (a log file, a batch job, a
-pipe) a plain line is printed every ``log_interval`` seconds instead, so
-long runs still say where they are; short tasks print nothing.
+:class:`Progress` is for a task of known size: on a terminal the bar is
+redrawn at most every ``min_interval`` seconds of wall time; when the
+stream is not a terminal (a log file, a batch job, a pipe) a plain line is
+printed every ``log_interval`` seconds instead, so long runs still say
+where they are; short tasks print nothing.
+
+:class:`Heartbeat` is for a phase without a count (fits, a bootstrap, a
+node graph): a background thread prints one flushed line every
+``interval`` seconds, on a terminal or not.
 """
 from __future__ import annotations
 
 import sys
+import threading
 import time
+from collections.abc import Callable
 from types import TracebackType
 from typing import TextIO
 
-__all__ = ["LOG_INTERVAL", "Progress"]
+__all__ = ["LOG_INTERVAL", "Heartbeat", "Progress"]
 
 #: Wall-clock seconds between two progress lines when the stream is not a terminal.
 LOG_INTERVAL = 5.0
@@ -119,3 +126,90 @@ class Progress:
         elif self.mode == "log" and self._lines:
             self._line(time.monotonic(), final=True)
             self.mode = "off"
+
+
+class Heartbeat:
+    """A line ``<prefix>: <stage>: <elapsed> s[, <detail>]`` every ``interval`` wall seconds, from a thread.
+
+    For a phase of a run whose length is not known in samples (fits, the
+    bootstrap correction, a node graph): one flushed line each time,
+    whatever the stream is (a terminal, a pipe, a log file), plus a first
+    line ``<prefix>: <stage> ...`` when it starts.
+
+    Parameters
+    ----------
+    stage : str
+        What is running (printed on every line).
+    interval : float
+        Wall time between two lines (s); 0 (or less) prints nothing.
+    detail : callable, optional
+        Called from the thread for the current state (e.g. ``"12 / 40 MB"``);
+        an exception it raises is printed as its class name, never ends the run.
+    prefix : str
+        First word of every line (the command, e.g. ``"analyze"``).
+    stream : file, optional
+        Where to write (default: ``sys.stdout`` at the time of each line).
+
+    Examples
+    --------
+    >>> import io
+    >>> out = io.StringIO()
+    >>> with Heartbeat("fits", 0.0, stream=out) as hb:  # interval 0: silent
+    ...     pass
+    >>> out.getvalue(), hb.started
+    ('', True)
+    """
+
+    def __init__(self, stage: str, interval: float, detail: Callable[[], str] = lambda: "", *,
+                 prefix: str = "demo", stream: TextIO | None = None) -> None:
+        self.stage, self.interval, self.detail, self.prefix = stage, float(interval), detail, prefix
+        self.stream = stream
+        self._stop = threading.Event()
+        self._t0 = time.monotonic()
+        self._started = False
+        self._thread = threading.Thread(target=self._loop, name=f"heartbeat-{stage}", daemon=True)
+
+    def _say(self, text: str) -> None:
+        print(f"{self.prefix}: {self.stage}{text}", file=self.stream or sys.stdout, flush=True)
+
+    def _loop(self) -> None:
+        while not self._stop.wait(self.interval):
+            try:
+                extra = self.detail()
+            except Exception as err:  # a detail that cannot be read (yet) must not end the run
+                extra = f"({type(err).__name__})"
+            self._say(f": {time.monotonic() - self._t0:.0f} s{', ' + extra if extra else ''}")
+
+    @property
+    def elapsed(self) -> float:
+        """Wall seconds since the stage started (s)."""
+        return time.monotonic() - self._t0
+
+    @property
+    def started(self) -> bool:
+        """True once started."""
+        return self._started
+
+    def start(self) -> Heartbeat:
+        """Start the stage (the clock of ``elapsed`` restarts) and the lines; a second call does nothing."""
+        if self._started:
+            return self
+        self._started = True
+        self._t0 = time.monotonic()
+        if self.interval > 0:
+            self._say(" ...")
+            self._thread.start()
+        return self
+
+    def stop(self) -> None:
+        """Stop the lines (waits for the thread; safe to call more than once, or before start)."""
+        self._stop.set()
+        if self._thread.is_alive():
+            self._thread.join()
+
+    def __enter__(self) -> Heartbeat:
+        return self.start()
+
+    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
+                 tb: TracebackType | None) -> None:
+        self.stop()

@@ -218,6 +218,34 @@ def test_reads_bags_written_message_by_message(tmp_path: Path, storage: str) -> 
         assert np.allclose(tq["torque_z"], 0.1 * np.arange(50), rtol=0, atol=0)
 
 
+def test_namespaced_bag_of_ros2_bag_record(tmp_path: Path) -> None:
+    """A cell under /cell2 recorded by a plain rosbag2 writer: namespace and scene found from the topics."""
+    ts = M.typestore()
+    path = tmp_path / "rec"
+    scene = load_scene("paper")
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        sconn = w.add_connection("/cell2/shear_cell/scene", M.STRING, typestore=ts)
+        w.write(sconn, 1, ts.serialize_cdr(M.string_msg(scene_to_yaml(scene, 11)), M.STRING))
+        conn = w.add_connection("/cell2/encoder/joint_states", M.JOINT_STATE, typestore=ts)
+        w.write(conn, 2, ts.serialize_cdr(M.joint_state(2, ("motor", "plate"), [1.0, 0.5]), M.JOINT_STATE))
+    with BagReader(path) as bag:
+        assert bag.namespace == "/cell2"
+        assert bag.resolve("encoder/joint_states") == "/cell2/encoder/joint_states"
+        assert bag.resolve("/clock") == "/clock"
+        assert bag.scene == scene and bag.seed == 11
+
+
+def test_bag_of_two_cells_needs_the_namespace(tmp_path: Path) -> None:
+    ts = M.typestore()
+    path = tmp_path / "two"
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        for ns in ("/cell1", "/cell2"):
+            conn = w.add_connection(f"{ns}/encoder/joint_states", M.JOINT_STATE, typestore=ts)
+            w.write(conn, 2, ts.serialize_cdr(M.joint_state(2, ("motor", "plate"), [1.0, 0.5]), M.JOINT_STATE))
+    with BagReader(path) as bag, pytest.raises(BagError, match="one cell per bag"):
+        _ = bag.namespace
+
+
 @pytest.mark.parametrize("chunk_size", [1, 7, 1000, 10**6])
 def test_iter_chunks_bounded_and_complete(tmp_path: Path, chunk_size: int) -> None:
     data = _synthetic(1001, np.random.default_rng(5))
@@ -236,7 +264,8 @@ def test_writer_streams_to_disk(tmp_path: Path, storage: str) -> None:
     path = tmp_path / "bag"
     n, reps = 5000, 6
     t0 = 0
-    with BagWriter(path, storage) as bag:
+    # synchronous and uncompressed, so that the bytes on disk are the bytes written, whatever the load
+    with BagWriter(path, storage, compression="none", threaded=False) as bag:
         bag.add_contract_topic(T.GT_JOINTS)
         written = 0
         for _ in range(reps):
@@ -247,7 +276,8 @@ def test_writer_streams_to_disk(tmp_path: Path, storage: str) -> None:
             bag.write_many(T.GT_JOINTS, s, cdrs)
             written += sum(len(c) for c in cdrs)
         on_disk = sum(p.stat().st_size for p in path.iterdir())
-        assert on_disk > written - 4 * 2**20  # at most a few MiB pending in memory
+        pending = 2**20 if storage == "mcap" else 4 * 2**20  # MCAP: one open chunk; sqlite3: a transaction
+        assert on_disk > written - pending - 1024
     with BagReader(path) as r:
         assert r.message_count(T.GT_JOINTS) == n * reps
 
@@ -304,7 +334,9 @@ def _rosbags_messages(path: Path) -> list[tuple[str, int, bytes]]:
 @pytest.mark.parametrize("storage", STORAGES)
 def test_batch_and_block_writes_equal_the_rosbags_writer(tmp_path: Path, storage: str) -> None:
     """What write_batch and write_blocks store is what the rosbags Writer stores message by message,
-    as every reader sees it: same messages, same log times, same order (ties in topic order)."""
+    as every reader sees it: same messages, same log times, same order (ties in topic order); with
+    the per-topic chunks write_batch makes by default, the same for each topic and, across topics,
+    the same order but for messages of equal log time."""
     rng = np.random.default_rng(2)
     n = 12_000  # several MCAP chunks of 1 MiB
     names = [T.CLOCK, T.GT_JOINTS, T.ENCODER]
@@ -323,12 +355,13 @@ def test_batch_and_block_writes_equal_the_rosbags_writer(tmp_path: Path, storage
                                   offered_qos_profiles=[T.rosbags_qos(T.topic(t).qos)]) for t in names]
         for i in perm.tolist():
             w.write(conns[index[i]], int(stamps[i]), flat[i])
-    with BagWriter(tmp_path / "batch", storage) as bag:
-        for topic in names:
-            bag.add_contract_topic(topic)
-        for part in np.array_split(perm, 3):
-            bag.write_batch(names, index[part], stamps[part], [flat[i] for i in part])
-        assert bag.counts == {T.CLOCK: n, T.GT_JOINTS: n, T.ENCODER: n}
+    for name, chunking in (("batch", "time"), ("batch_topics", "auto")):
+        with BagWriter(tmp_path / name, storage, chunking=chunking) as bag:
+            for topic in names:
+                bag.add_contract_topic(topic)
+            for part in np.array_split(perm, 3):
+                bag.write_batch(names, index[part], stamps[part], [flat[i] for i in part])
+            assert bag.counts == {T.CLOCK: n, T.GT_JOINTS: n, T.ENCODER: n}
     with BagWriter(tmp_path / "blocks", storage) as bag:
         for topic in names:
             bag.add_contract_topic(topic)
@@ -340,6 +373,14 @@ def test_batch_and_block_writes_equal_the_rosbags_writer(tmp_path: Path, storage
     assert len(ref) == 3 * n
     assert _rosbags_messages(tmp_path / "batch") == ref
     assert _rosbags_messages(tmp_path / "blocks") == ref
+    per_topic = _rosbags_messages(tmp_path / "batch_topics")
+    for topic in names:
+        assert [m for m in per_topic if m[0] == topic] == [m for m in ref if m[0] == topic]
+    assert [m[1] for m in per_topic] == [m[1] for m in ref] and sorted(per_topic) == sorted(ref)
+    if storage == "mcap":
+        with Reader(tmp_path / "batch_topics") as r:
+            chunks = r.storage.storages[0].chunks  # the busy topics have chunks of their own
+            assert len(chunks) > 3 and all(len(c.channel_count) == 1 for c in chunks)
     with Reader(tmp_path / "ref") as a, Reader(tmp_path / "blocks") as b:
         assert [(c.topic, c.msgtype, c.msgcount, c.ext, c.digest) for c in a.connections] == \
             [(c.topic, c.msgtype, c.msgcount, c.ext, c.digest) for c in b.connections]
@@ -414,15 +455,19 @@ def _read_both(path: Path, topic: str, chunk_size: int = 333) -> tuple[list[dict
     return fast, slow
 
 
+def _same_value(x: object, y: object) -> bool:
+    if isinstance(x, np.ndarray) or isinstance(y, np.ndarray):
+        return isinstance(x, np.ndarray) and isinstance(y, np.ndarray) and x.dtype == y.dtype \
+            and np.array_equal(x, y)
+    if isinstance(x, (list, tuple)) and isinstance(y, (list, tuple)):
+        return type(x) is type(y) and len(x) == len(y) and all(_same_value(u, v) for u, v in zip(x, y, strict=True))
+    return bool(x == y)
+
+
 def _equal_chunks(a: list[dict], b: list[dict]) -> bool:
-    if len(a) != len(b):
-        return False
-    for x, y in zip(a, b, strict=True):
-        for key in x:
-            same = np.array_equal(x[key], y[key]) if isinstance(x[key], np.ndarray) else x[key] == y[key]
-            if not same:
-                return False
-    return True
+    """Same chunks: same keys, and values equal in type, dtype, shape and content."""
+    return len(a) == len(b) and all(x.keys() == y.keys() and all(_same_value(x[k], y[k]) for k in x)
+                                    for x, y in zip(a, b, strict=True))
 
 
 @pytest.mark.parametrize("compression", ["none", "storage", "file"])
@@ -442,11 +487,13 @@ def test_mcap_index_path_equals_rosbags_reader(tmp_path: Path, compression: str)
         clk = w.add_connection(T.CLOCK, M.CLOCK, typestore=ts)
         s = np.arange(20_000) * 1_000_000
         jitter = rng.integers(-400_000, 400_000, s.size)  # log times out of order within chunks
+        clock_at = rng.random(s.size) < 0.5
         for i, (stamp, data) in enumerate(zip(s.tolist(), M.joint_state_cdr(s, ("motor", "plate"),
                                                                             rng.standard_normal((s.size, 2))),
                                               strict=True)):
             w.write(enc, stamp + int(jitter[i]), data)
-            w.write(clk, stamp, M.clock_cdr([stamp])[0])
+            if clock_at[i]:  # irregularly interleaved: the encoder's records are not evenly spaced
+                w.write(clk, stamp, M.clock_cdr([stamp])[0])
     with Reader(path) as r:
         applies = mcap_index.topic_messages(r, T.ENCODER) is not None
         if compression != "file":
@@ -455,6 +502,8 @@ def test_mcap_index_path_equals_rosbags_reader(tmp_path: Path, compression: str)
     assert applies == (compression != "file")
     fast, slow = _read_both(path, T.ENCODER)
     assert _equal_chunks(fast, slow) and sum(len(c["t"]) for c in fast) == 20_000
+    fast, slow = _read_both(path, T.CLOCK)
+    assert _equal_chunks(fast, slow) and sum(len(c["t"]) for c in fast) == int(clock_at.sum())
 
 
 def test_mcap_index_path_on_offline_bag_and_bare_file(tmp_path: Path) -> None:
@@ -466,7 +515,8 @@ def test_mcap_index_path_on_offline_bag_and_bare_file(tmp_path: Path) -> None:
             assert _equal_chunks(fast, slow), (target, topic)
 
 
-def test_mcap_index_declines_overlapping_chunks(tmp_path: Path) -> None:
+def test_mcap_index_merges_overlapping_chunks(tmp_path: Path) -> None:
+    """Chunks whose time ranges overlap (time running backwards) are merged in the rosbags order."""
     from shear_cell.recording import mcap_index
 
     ts = M.typestore()
@@ -480,9 +530,153 @@ def test_mcap_index_declines_overlapping_chunks(tmp_path: Path) -> None:
             w.write(a, stamp, data)
     with Reader(path) as r:
         assert len(r.storage.storages[0].chunks) > 1
-        assert mcap_index.topic_messages(r, T.GT_JOINTS) is None
+        assert mcap_index.topic_batches(r, T.GT_JOINTS) is not None  # the fast path applies
     fast, slow = _read_both(path, T.GT_JOINTS)
+    assert _equal_chunks(fast, slow) and sum(len(c["t"]) for c in fast) == n
+
+
+def _recorder_like_bag(path: Path, rng: np.random.Generator, chunking: str, n_batches: int = 50) -> dict[str, int]:
+    """Batches in arrival order as the recorder node writes them: each topic lags by its own delay,
+    a command stamped 0 in every batch (every chunk then starts at 0), equal stamps across batches,
+    a sparse topic, and a topic whose messages are out of order within a batch."""
+    counts = {T.ENCODER: 0, T.GT_JOINTS: 0, T.MOTOR_COMMAND: 0, "/torque/estimate": 0, "/statistics/slip_event": 0,
+              "/statistics/torque_pdf": 0}
+    with BagWriter(path, chunk_size=8192, flush_period=60.0, chunking=chunking) as bag:
+        for topic in counts:
+            bag.add_contract_topic(topic)
+        for k in range(n_batches):
+            names, stamps, cdrs = [], [], []
+            base = k * 40_000_000
+            for topic, lag in ((T.GT_JOINTS, 0), (T.ENCODER, 3_000_000), ("/torque/estimate", 9_000_000)):
+                m = int(rng.integers(20, 60))
+                t = np.maximum(base - lag + np.sort(rng.integers(0, 40_000_000, m)) // 1_000_000 * 1_000_000, 0)
+                if topic == "/torque/estimate":
+                    t = rng.permutation(t)  # out of order within the batch
+                    cdrs += M.wrench_stamped_cdr(t, "plate", torque_z=rng.standard_normal(m))
+                else:
+                    names_ = ("motor", "plate") if topic == T.ENCODER else ("motor", "spring", "plate")
+                    cdrs += M.joint_state_cdr(t, names_, rng.standard_normal((m, len(names_))))
+                names += [topic] * m
+                stamps += t.tolist()
+            names.append(T.MOTOR_COMMAND)
+            stamps.append(0)
+            cdrs.append(M.twist_stamped_cdr([0], "motor", angular_z=[0.005 * k])[0])
+            if k % 3 == 1:  # messages of several sizes, some stamped 0 (their chunks overlap)
+                names.append("/statistics/torque_pdf")
+                stamps.append(base * int(rng.random() < 0.7))
+                cdrs.append(M.serialize(M.float64_multi_array(rng.random(int(rng.integers(1, 30)))),
+                                        M.FLOAT64_MULTI_ARRAY))
+            if k % 17 == 3:
+                names.append("/statistics/slip_event")
+                stamps.append(base)
+                cdrs.append(M.serialize(M.float64_multi_array([k, 1.0, 2.0]), M.FLOAT64_MULTI_ARRAY))
+            order = list(counts)
+            bag.write_batch(order, np.array([order.index(x) for x in names]), np.array(stamps), cdrs)
+            for x in names:
+                counts[x] += 1
+    return counts
+
+
+@pytest.mark.parametrize("chunking", ["time", "topic"])
+def test_mcap_index_on_a_recorder_like_bag(tmp_path: Path, chunking: str) -> None:
+    """Interleaved, overlapping chunks (shared by all topics, or per topic): every topic reads as the
+    rosbags reader gives it, and the merge holds only the overlap (a high-rate topic comes out a few
+    chunks at a time, not the whole bag at once)."""
+    from shear_cell.recording import mcap_index
+
+    path = tmp_path / "rec"
+    counts = _recorder_like_bag(path, np.random.default_rng(12), chunking)
+    with Reader(path) as r:
+        chunks = r.storage.storages[0].chunks
+        if chunking == "time":  # every chunk holds a command stamped 0: they all overlap
+            assert len(chunks) > 50 and sum(c.message_start_time == 0 for c in chunks) >= 50
+        else:
+            assert len(chunks) > 20 and sum(len(c.channel_count) == 1 for c in chunks) > 20
+        largest = max(c.channel_count.get(cid, 0) for c in chunks for cid in c.channel_count)
+        for topic in counts:
+            batches = mcap_index.topic_batches(r, topic)
+            assert batches is not None
+            sizes = [len(b) for b in batches]
+            assert sum(sizes) == counts[topic]
+            if topic in (T.ENCODER, T.GT_JOINTS):
+                assert max(sizes) <= 3 * largest, (topic, max(sizes), largest)
+    with BagReader(path) as bag:
+        for topic in counts:
+            for chunk_size in (7, 10**6):
+                fast = list(bag.iter_chunks(topic, chunk_size, fast=True))
+                assert _equal_chunks(fast, list(bag.iter_chunks(topic, chunk_size, fast=False))), (topic, chunk_size)
+                assert sum(len(c["t"]) for c in fast) == counts[topic]
+
+
+def test_topic_chunking_gives_busy_topics_chunks_of_their_own(tmp_path: Path) -> None:
+    """write_batch with per-topic chunks: each chunk closed by time puts a busy topic in a chunk of its own
+    and the quiet topics together; every topic reads back as written, by us and by rosbags."""
+    path = tmp_path / "bag"
+    names = [T.ENCODER, T.CLOCK, T.MOTOR_COMMAND]
+    n_batches, per_batch = 30, 100
+    with BagWriter(path, chunk_size=2**16, flush_period=0.0) as bag:  # every write closes its chunks
+        for topic in names:
+            bag.add_contract_topic(topic)
+        for k in range(n_batches):
+            s = (k * per_batch + np.arange(per_batch)) * 1_000_000
+            cdrs = [*M.joint_state_cdr(s, ("motor", "plate"), np.column_stack((s, -s)) * 1e-9),
+                    *M.clock_cdr(s[:1]), *M.twist_stamped_cdr([0], "motor", angular_z=[0.005])]
+            bag.write_batch(names, np.array([0] * per_batch + [1, 2]), np.concatenate((s, s[:1], [0])), cdrs)
+    with Reader(path) as r:
+        chunks = r.storage.storages[0].chunks
+        cid = {ch.topic: c for c, ch in r.storage.storages[0].channels.items()}
+        encoder_chunks = [c for c in chunks if cid[T.ENCODER] in c.channel_count]
+        assert len(encoder_chunks) == n_batches and all(len(c.channel_count) == 1 for c in encoder_chunks)
+        quiet = [c for c in chunks if c not in encoder_chunks]
+        assert len(quiet) == n_batches and all(set(c.channel_count) == {cid[T.CLOCK], cid[T.MOTOR_COMMAND]}
+                                               for c in quiet)
+    with BagReader(path) as bag:
+        enc = bag.read_all(T.ENCODER)
+        assert np.array_equal(enc["t_ns"], np.arange(n_batches * per_batch) * 1_000_000)
+        assert np.array_equal(enc["position"][:, 0], enc["t_ns"] * 1e-9)
+        assert bag.read_all(T.MOTOR_COMMAND)["t_ns"].tolist() == [0] * n_batches
+    for topic in names:
+        fast, slow = _read_both(path, topic, 500)
+        assert _equal_chunks(fast, slow), topic
+
+
+def test_a_damaged_chunk_is_a_clear_error(tmp_path: Path) -> None:
+    """A byte flipped inside a compressed chunk of a finished bag: BagError naming the bag, topic and chunk."""
+    data = _synthetic(3000, np.random.default_rng(3))
+    _write_synthetic(tmp_path / "bag", "mcap", data, scene_to_yaml(load_scene("paper"), 1))
+    file = tmp_path / "bag" / "bag.mcap"
+    with Reader(file) as r:
+        cid = next(c for c, ch in r.storage.channels.items() if ch.topic == T.ENCODER)
+        chunk = next(c for c in r.storage.chunks if cid in c.channel_count)
+    raw = bytearray(file.read_bytes())
+    raw[chunk.chunk_start_offset + 9 + 40 + len(chunk.compression) + chunk.compressed_size // 2] ^= 0xFF
+    file.write_bytes(bytes(raw))
+    with BagReader(tmp_path / "bag") as bag, pytest.raises(BagError, match=r"bag: /encoder/joint_states: .*chunk"):
+        list(bag.iter_chunks(T.ENCODER))
+
+
+def test_mcap_index_ties_across_chunks(tmp_path: Path) -> None:
+    """Equal log times in several chunks, and log times out of order inside chunks: the rosbags order
+    (log time, then chunk, then position in the chunk) message for message."""
+    ts = M.typestore()
+    path = tmp_path / "ties"
+    rng = np.random.default_rng(6)
+    n = 30_000
+    stamps = np.sort(rng.integers(0, 300, n)) * 1000  # ~100 messages per stamp: ties across chunk ends
+    stamps = stamps + rng.integers(-2, 3, n) * 1000 * (rng.random(n) < 0.2)  # some out of order
+    stamps = np.maximum(stamps, 0)
+    with Writer(path, version=9, storage_plugin=StoragePlugin.MCAP) as w:
+        conn = w.add_connection(T.ENCODER, M.JOINT_STATE, typestore=ts)
+        values = np.column_stack((np.arange(n), -np.arange(n))).astype(float)  # the write position
+        for stamp, data in zip(stamps.tolist(), M.joint_state_cdr(stamps, ("motor", "plate"), values),
+                               strict=True):
+            w.write(conn, stamp, data)
+    with Reader(path) as r:
+        assert len(r.storage.storages[0].chunks) > 3
+    fast, slow = _read_both(path, T.ENCODER, 1000)
     assert _equal_chunks(fast, slow)
+    order = concat_chunks(fast)["position"][:, 0]
+    assert sorted(order.tolist()) == list(range(n)) and not np.all(np.diff(order) > 0)
 
 
 def test_signals_are_held_back_while_a_bag_is_finished() -> None:

@@ -309,6 +309,45 @@ def test_progress_lines_when_not_a_terminal(monkeypatch: pytest.MonkeyPatch) -> 
     assert "\r" not in stream.getvalue()
 
 
+def test_heartbeat_lines_for_a_phase_without_a_count() -> None:
+    """A line per interval from a thread, whatever the stream; a failing detail is named, never fatal."""
+    import io
+    import re
+    import threading
+
+    from shear_cell.progress import Heartbeat
+
+    stream = io.StringIO()  # not a terminal
+    calls: list[int] = []
+    second = threading.Event()
+
+    def detail() -> str:
+        calls.append(1)
+        if len(calls) == 2:
+            second.set()
+            raise RuntimeError("size not known yet")
+        return f"bag {len(calls)} MB"
+
+    with Heartbeat("node graph", 0.01, detail, prefix="demo", stream=stream) as hb:
+        assert hb.started
+        assert second.wait(60)
+    assert not [t for t in threading.enumerate() if t.name == "heartbeat-node graph"]  # stopped with the block
+    lines = stream.getvalue().splitlines()
+    assert lines[0] == "demo: node graph ..."
+    assert re.fullmatch(r"demo: node graph: \d+ s, bag 1 MB", lines[1]), lines
+    assert re.fullmatch(r"demo: node graph: \d+ s, \(RuntimeError\)", lines[2]), lines
+    assert all(re.fullmatch(r"demo: node graph: \d+ s, bag \d+ MB", ln) for ln in lines[3:]), lines
+    quiet = io.StringIO()
+    hb = Heartbeat("fits", 0.0, prefix="analyze", stream=quiet)
+    hb.stop()  # before start: nothing to stop
+    assert not hb.started
+    hb.start()
+    hb.start()  # a second start does nothing
+    hb.stop()
+    hb.stop()
+    assert hb.started and hb.elapsed >= 0 and quiet.getvalue() == ""
+
+
 def test_bag_is_readable_by_the_mcap_library(tmp_path: Path) -> None:
     """zstd chunks, summary and the rosbag2 metadata record as the mcap library (Foxglove) reads them."""
     reader_mod = pytest.importorskip("mcap.reader")

@@ -10,69 +10,13 @@ import argparse
 import math
 import shutil
 import sys
-import threading
-import time
-from collections.abc import Callable
 from pathlib import Path
-from types import TracebackType
-from typing import Any, TextIO
+from typing import Any
 
 from shear_cell.errors import ParameterError
+from shear_cell.progress import Heartbeat
 
 __all__ = ["Heartbeat", "load_options", "make_out_dir", "parse_joints", "register", "run"]
-
-
-class Heartbeat:
-    """Prints ``<prefix>: <stage>: <elapsed> s, <detail>`` every ``interval`` wall seconds from a thread.
-
-    For the phases of a run whose length is not known in samples (fits, the
-    bootstrap correction, a node graph): one flushed line each time, whatever
-    the stream is (a terminal, a pipe, a log file). ``detail`` is called from
-    the thread for the current state; ``interval`` 0 prints nothing.
-    """
-
-    def __init__(self, stage: str, interval: float, detail: Callable[[], str] = lambda: "", *,
-                 prefix: str = "demo", stream: TextIO | None = None) -> None:
-        self.stage, self.interval, self.detail, self.prefix = stage, interval, detail, prefix
-        self.stream = stream
-        self._stop = threading.Event()
-        self._t0 = time.monotonic()
-        self._started = False
-        self._thread = threading.Thread(target=self._loop, name=f"heartbeat-{stage}", daemon=True)
-
-    def _say(self, text: str) -> None:
-        print(f"{self.prefix}: {self.stage}{text}", file=self.stream or sys.stdout, flush=True)
-
-    def _loop(self) -> None:
-        while not self._stop.wait(self.interval):
-            try:
-                extra = self.detail()
-            except Exception as err:  # a detail that cannot be read (yet) must not end the run
-                extra = f"({type(err).__name__})"
-            self._say(f": {time.monotonic() - self._t0:.0f} s{', ' + extra if extra else ''}")
-
-    @property
-    def elapsed(self) -> float:
-        """Wall seconds since the stage started."""
-        return time.monotonic() - self._t0
-
-    @property
-    def started(self) -> bool:
-        """True once entered."""
-        return self._started
-
-    def __enter__(self) -> Heartbeat:
-        self._started = True
-        if self.interval > 0:
-            self._say(" ...")
-            self._thread.start()
-        return self
-
-    def __exit__(self, exc_type: type[BaseException] | None, exc: BaseException | None,
-                 tb: TracebackType | None) -> None:
-        self._stop.set()
-        if self._thread.is_alive():
-            self._thread.join()
 
 
 def register(subparsers: Any) -> None:

@@ -38,8 +38,8 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
-from shear_cell.cli.analyze import Heartbeat
 from shear_cell.errors import ParameterError
+from shear_cell.progress import Heartbeat
 
 if TYPE_CHECKING:
     import numpy as np

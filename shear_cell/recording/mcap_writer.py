@@ -25,11 +25,23 @@ chunk and finished there (:class:`StorageFullError` says what survived).
 
 Messages are given in batches: :meth:`write_messages` (any channels, in
 arrival order) and :meth:`write_blocks` (one sorted block per channel
-covering the same time span, e.g. a simulated chunk: written in
-time-sliced MCAP chunks, each block's messages contiguous inside a chunk,
-so chunks never overlap in time). Record headers and message indices are
-built with numpy; fixed-size messages (a 2-D uint8 array of CDR payloads)
-are copied once into the chunk.
+covering the same time span, e.g. a simulated chunk). Record headers and
+message indices are built with numpy; fixed-size messages (a 2-D uint8
+array of CDR payloads) are copied once into the chunk.
+
+How messages are grouped into chunks (``chunking``):
+
+- ``'time'``: all channels share the open chunk. :meth:`write_blocks` cuts
+  it by log time, each block's messages contiguous inside a chunk, so
+  chunks never overlap in time and every reader sees one global order
+  (ties in block order);
+- ``'topic'``: a channel that is busy has chunks of its own (closed by
+  size, or by time with the others), the quiet channels share one; so
+  reading one topic decompresses only its own chunks (a recorder's bag
+  interleaves many topics at 1 kHz), at the price of chunks overlapping
+  in time across topics (every MCAP reader merges them);
+- ``'auto'`` (default): ``'time'`` for :meth:`write_blocks`, ``'topic'``
+  for :meth:`write_messages`.
 """
 from __future__ import annotations
 
@@ -63,6 +75,13 @@ _HEAD_SIZE = _MESSAGE_HEAD.itemsize  # 31 (packed)
 _os_write = os.write
 #: Chunks waiting for the writer thread (bounds memory: each is at most ~chunk_size bytes).
 _QUEUE_CHUNKS = 4
+#: Chunking modes (see the module docstring).
+CHUNKINGS: tuple[str, ...] = ("auto", "time", "topic")
+#: With 'topic' chunking, a channel with at least chunk_size / _OWN_CHUNK_FRACTION bytes waiting when
+#: the chunks are closed by time gets a chunk of its own; the quieter channels share one.
+_OWN_CHUNK_FRACTION = 64
+#: The key of the shared open chunk (channel ids start at 1).
+_SHARED = 0
 
 @dataclass
 class _Pending:
@@ -74,6 +93,21 @@ class _Pending:
     end: int = 0
     index: dict[int, list[NDArray[np.uint64]]] = field(default_factory=dict)
     since: float = 0.0
+
+    def absorb(self, other: _Pending) -> None:
+        """Append ``other``'s records after this chunk's (its index offsets shifted accordingly)."""
+        for cid, parts in other.index.items():
+            shifted = []
+            for entries in parts:
+                moved = entries.copy()
+                moved[:, 1] += np.uint64(self.size)
+                shifted.append(moved)
+            self.index.setdefault(cid, []).extend(shifted)
+        self.since = min(self.since, other.since) if self.parts else other.since
+        self.parts.extend(other.parts)
+        self.size += other.size
+        self.start = min(self.start, other.start)
+        self.end = max(self.end, other.end)
 
 
 @dataclass(frozen=True)
@@ -106,6 +140,8 @@ class McapFileWriter:
         (0: every write call closes its chunk).
     threaded : bool
         Compress and write chunks in a background thread.
+    chunking : {'auto', 'time', 'topic'}
+        How messages are grouped into chunks (see the module docstring).
     fsync : bool
         ``fsync`` after every chunk and at close (survives power loss, costs
         a disk flush each time); without it the data reaches the kernel at
@@ -116,7 +152,7 @@ class McapFileWriter:
 
     def __init__(self, path: Path, *, compression: str = "zstd", level: int | None = None,
                  chunk_size: int = 2**20, flush_period: float = 0.5, threaded: bool = True,
-                 fsync: bool = False, library: str = "shear_cell") -> None:
+                 chunking: str = "auto", fsync: bool = False, library: str = "shear_cell") -> None:
         self.path = Path(path)
         self.compression = compression
         self._compress = comp.compressor(compression, level)
@@ -124,6 +160,9 @@ class McapFileWriter:
             raise ValueError(f"chunk_size={chunk_size!r}: expected > 0 bytes")
         if not flush_period >= 0:
             raise ValueError(f"flush_period={flush_period!r}: expected >= 0 s")
+        if chunking not in CHUNKINGS:
+            raise ValueError(f"chunking={chunking!r}: expected one of {', '.join(CHUNKINGS)}")
+        self.chunking = chunking
         self.chunk_size = int(chunk_size)
         self.flush_period = float(flush_period)
         self._fsync = bool(fsync)
@@ -138,7 +177,7 @@ class McapFileWriter:
         self.schemas: list[fmt.SchemaInfo] = []
         self.channels: list[fmt.ChannelInfo] = []
         self._metadata: list[tuple[str, dict[str, str]]] = []
-        self._pending = _Pending()
+        self._pending: dict[int, _Pending] = {}  # open chunks: _SHARED, or a channel id ('topic' chunking)
         self.counts: dict[int, int] = {}
         self.start_ns = 2**63 - 1
         self.end_ns = 0
@@ -194,27 +233,42 @@ class McapFileWriter:
             raise ValueError(f"write_messages: {cids.shape} channels, {stamps.shape} times, {n} payloads")
         if n == 0:
             return
-        buf, offsets, sizes = _variable_records(cids, stamps, payloads)
-        chunk_no = (self._pending.size + offsets) // self.chunk_size
+        if self.chunking == "time":
+            buf, offsets, sizes = _variable_records(cids, stamps, payloads)
+            self._append(_SHARED, memoryview(buf), offsets, sizes, cids, stamps)
+        else:
+            for c in np.unique(cids).tolist():
+                sel = np.flatnonzero(cids == c)
+                mine = payloads if sel.size == n else [payloads[i] for i in sel.tolist()]
+                buf, offsets, sizes = _variable_records(cids[sel], stamps[sel], mine)
+                self._append(int(c), memoryview(buf), offsets, sizes, int(c), stamps[sel])
+        self._account(cids, stamps)
+        self._flush_if_due()
+
+    def _append(self, key: int, view: memoryview, offsets: NDArray[np.int64], sizes: NDArray[np.int64],
+                cids: NDArray[np.int64] | int, stamps: NDArray[np.int64]) -> None:
+        """Records (``view``, at ``offsets``) into the open chunk ``key``, closing it each time it is full."""
+        open_size = self._pending[key].size if key in self._pending else 0
+        chunk_no = (open_size + offsets) // self.chunk_size
         bounds = np.searchsorted(chunk_no, np.arange(int(chunk_no[-1]) + 2))
-        view = memoryview(buf)
         for k in range(len(bounds) - 1):
             a, b = int(bounds[k]), int(bounds[k + 1])
             if b > a:
                 lo = int(offsets[a])
                 hi = int(offsets[b - 1] + sizes[b - 1])
-                self._add_segment(view[lo:hi], offsets[a:b] - lo, cids[a:b], stamps[a:b])
+                self._add_segment(key, view[lo:hi], offsets[a:b] - lo,
+                                  cids if isinstance(cids, int) else cids[a:b], stamps[a:b])
             if k < len(bounds) - 2:
-                self._close_chunk()
-        self._account(cids, stamps)
-        self._flush_if_due()
+                self._close_chunk(key)
 
     def write_blocks(self, blocks: Sequence[Block]) -> None:
         """Write one time-sorted block per channel, all covering the same time span.
 
-        Messages are cut into MCAP chunks by log time (messages of equal
-        time: in block order), so the chunks do not overlap in time and a
-        reader sorting within each chunk sees the global time order.
+        With ``'time'`` (and ``'auto'``) chunking the messages are cut into
+        MCAP chunks by log time (messages of equal time: in block order), so
+        the chunks do not overlap in time and a reader sorting within each
+        chunk sees the global time order; with ``'topic'`` chunking each
+        block goes into its channel's own chunks.
         """
         self._check_open()
         built = []
@@ -231,11 +285,18 @@ class McapFileWriter:
             built.append((int(cid), stamps, view, offsets, sizes))
         if not built:
             return
+        if self.chunking == "topic":
+            for cid, stamps, view, offsets, sizes in built:
+                self._append(cid, view, offsets, sizes, cid, stamps)
+                self._account(np.full(1, cid), stamps)
+            self._flush_if_due()
+            return
+        open_size = self._pending[_SHARED].size if _SHARED in self._pending else 0
         t_all = np.concatenate([b[1] for b in built])
         s_all = np.concatenate([b[4] for b in built])
         order = np.argsort(t_all, kind="stable")
         before = np.empty_like(s_all)
-        before[order] = self._pending.size + np.cumsum(s_all[order]) - s_all[order]
+        before[order] = open_size + np.cumsum(s_all[order]) - s_all[order]
         chunk_all = before // self.chunk_size
         n_chunks = int(chunk_all.max()) + 1
         pieces = []
@@ -250,9 +311,9 @@ class McapFileWriter:
                 if b > a:
                     lo = int(offsets[a])
                     hi = int(offsets[b - 1] + sizes[b - 1])
-                    self._add_segment(view[lo:hi], offsets[a:b] - lo, cid, stamps[a:b])
+                    self._add_segment(_SHARED, view[lo:hi], offsets[a:b] - lo, cid, stamps[a:b])
             if k < n_chunks - 1:
-                self._close_chunk()
+                self._close_chunk(_SHARED)
         for cid, stamps, *_ in built:
             self._account(np.full(1, cid), stamps)
         self._flush_if_due()
@@ -267,9 +328,9 @@ class McapFileWriter:
         self.start_ns = min(self.start_ns, int(stamps.min()))
         self.end_ns = max(self.end_ns, int(stamps.max()))
 
-    def _add_segment(self, data: memoryview, rel_offsets: NDArray[np.int64], cids: NDArray[np.int64] | int,
-                     stamps: NDArray[np.int64]) -> None:
-        p = self._pending
+    def _add_segment(self, key: int, data: memoryview, rel_offsets: NDArray[np.int64],
+                     cids: NDArray[np.int64] | int, stamps: NDArray[np.int64]) -> None:
+        p = self._pending.setdefault(key, _Pending())
         if not p.parts:
             p.since = time.monotonic()
         entries = np.empty((stamps.size, 2), dtype=np.uint64)
@@ -285,26 +346,45 @@ class McapFileWriter:
         p.start = min(p.start, int(stamps.min()))
         p.end = max(p.end, int(stamps.max()))
 
-    def _close_chunk(self) -> None:
-        p = self._pending
-        if not p.parts:
-            return
+    def _close_chunk(self, key: int) -> None:
+        """Close the open chunk ``key``."""
+        p = self._pending.pop(key, None)
+        if p is not None and p.parts:
+            self._submit_chunk(p)
+
+    def _close_all(self) -> None:
+        """Close every open chunk; with 'topic' chunking the quiet channels share one."""
+        open_ = [p for p in self._pending.values() if p.parts]
+        self._pending = {}
+        own = self.chunk_size // _OWN_CHUNK_FRACTION
+        shared: _Pending | None = None
+        for p in open_:
+            if self.chunking == "time" or p.size >= own or len(open_) == 1:
+                self._submit_chunk(p)
+            elif shared is None:
+                shared = p
+            else:
+                shared.absorb(p)
+        if shared is not None:
+            self._submit_chunk(shared)
+
+    def _submit_chunk(self, p: _Pending) -> None:
         index = {cid: (np.concatenate(parts) if len(parts) > 1 else parts[0]) for cid, parts in p.index.items()}
         cids = tuple(index)
         job = _ChunkJob(b"".join(p.parts), p.start, p.end, cids,
                         tuple(fmt.message_index_records(cids, [index[c] for c in cids])),
                         {c: int(e.shape[0]) for c, e in index.items()})
-        self._pending = _Pending()
         self._submit(job)
 
     def _flush_if_due(self) -> None:
-        if self._pending.parts and time.monotonic() - self._pending.since >= self.flush_period:
-            self._close_chunk()
+        since = min((p.since for p in self._pending.values() if p.parts), default=None)
+        if since is not None and time.monotonic() - since >= self.flush_period:
+            self._close_all()
 
     def flush(self) -> None:
         """Close the open chunk and wait until every chunk is in the file (then it survives a kill)."""
         self._check_open()
-        self._close_chunk()
+        self._close_all()
         if self._queue is not None:
             self._queue.join()
         if self._error is not None:
@@ -461,7 +541,7 @@ class McapFileWriter:
         if serialized_metadata is not None:
             self.set_metadata("rosbag2", {"ROS_DISTRO": ROS_DISTRO, "serialized_metadata": serialized_metadata})
         if self._error is None:
-            self._close_chunk()
+            self._close_all()
         self._stop_thread()
         if self._error is not None:
             self._fail()

@@ -216,28 +216,50 @@ class CdrLayout:
         size = self.size
         return [buf[i:i + size] for i in range(0, n * size, size)]
 
-    def decode(self, raws: Sequence[bytes | memoryview]) -> tuple[NDArray[Any], NDArray[np.bool_]]:
+    def decode(self, raws: Sequence[bytes | memoryview] | NDArray[np.uint8]
+               ) -> tuple[NDArray[Any], NDArray[np.bool_]]:
         """Parse messages of this layout; returns (records, ok) where ``ok``
         flags the messages that really have this layout (others: garbage rows).
 
-        Trailing bytes after a complete message are ignored (rmw_fastrtps
-        pads serialized messages; ``ros2 bag record`` stores the padding).
-        The constant bytes (string lengths and contents, sequence counts)
-        fix the structure, so a message whose prefix matches them has
-        exactly this layout.
+        ``raws``: a sequence of messages, or an (n, k) uint8 array of n
+        messages of k bytes each (no per-message object: the fast path of
+        the reader). Trailing bytes after a complete message are ignored
+        (rmw_fastrtps pads serialized messages; ``ros2 bag record`` stores
+        the padding). The constant bytes (string lengths and contents,
+        sequence counts) fix the structure, so a message whose prefix
+        matches them has exactly this layout.
         """
-        n = len(raws)
         size = self.size
-        lengths = np.fromiter((len(r) for r in raws), dtype=np.int64, count=n)
-        ok = lengths >= size
-        buf = b"".join(
-            (r if k == size else bytes(r[:size])) if k >= size else self.template
-            for r, k in zip(raws, lengths.tolist(), strict=True)
-        )
-        u8 = np.frombuffer(buf, dtype=np.uint8).reshape(n, size)
-        tmpl = np.frombuffer(self.template, dtype=np.uint8)
-        ok &= (u8[:, self.const_mask] == tmpl[self.const_mask]).all(axis=1)
+        if isinstance(raws, np.ndarray):
+            n = raws.shape[0]
+            if raws.ndim != 2 or raws.shape[1] < size:
+                u8 = np.broadcast_to(np.frombuffer(self.template, dtype=np.uint8), (n, size)).copy()
+                ok = np.zeros(n, dtype=bool)
+            else:
+                u8 = raws[:, :size]  # a view (rows may be strided: records inside an MCAP chunk)
+                if u8.strides[1] != 1:
+                    u8 = np.ascontiguousarray(u8)
+                ok = np.ones(n, dtype=bool)
+        else:
+            n = len(raws)
+            lengths = np.fromiter((len(r) for r in raws), dtype=np.int64, count=n)
+            ok = lengths >= size
+            buf = b"".join(
+                (r if k == size else bytes(r[:size])) if k >= size else self.template
+                for r, k in zip(raws, lengths.tolist(), strict=True)
+            )
+            u8 = np.frombuffer(buf, dtype=np.uint8).reshape(n, size)
+        # constant bytes: XOR with the template under the mask (flat, vectorized), rows only if any differ
+        diff = np.bitwise_xor(u8, np.frombuffer(self.template, dtype=np.uint8))
+        diff &= self.const_bytes
+        if np.count_nonzero(diff):
+            ok &= ~diff.any(axis=1)
         return u8.view(self.dtype).reshape(n), ok
+
+    @functools.cached_property
+    def const_bytes(self) -> NDArray[np.uint8]:
+        """The constant-byte mask as 0xff / 0x00 bytes."""
+        return np.where(self.const_mask, 0xFF, 0).astype(np.uint8)
 
 
 class _Builder:

@@ -6,6 +6,10 @@ or by ``ros2 bag record``. Messages of a topic are decoded ``chunk_size`` at
 a time (memory flat in bag length): fixed-layout messages through the
 numpy batch codec of :mod:`shear_cell.recording.messages`, anything else
 (other layouts, big-endian CDR, other types) through the rosbags typestore.
+From MCAP files only the chunks holding the topic are decompressed, and
+fixed-size payloads stay one uint8 array per chunk
+(:mod:`shear_cell.recording.mcap_index`); other storages go through the
+rosbags reader.
 
 Time ``t`` of a sample is its header stamp (s) where the type has one,
 the ``clock`` field for rosgraph_msgs/Clock, the stamp of a bare
@@ -27,7 +31,7 @@ from shear_cell.recording import mcap_index
 from shear_cell.recording import messages as M  # noqa: N812 (M: the message module, as in the tests)
 from shear_cell.recording import topics as T  # noqa: N812 (T: the topic contract)
 from shear_cell.recording.recover import bag_state
-from shear_cell.recording.writer import SCENE_KEY, SEED_KEY
+from shear_cell.recording.writer import NAMESPACE_KEY, SCENE_KEY, SEED_KEY
 from shear_cell.scenes import scene_from_yaml
 from shear_cell.scenes.spec import Scene
 
@@ -70,19 +74,69 @@ def _header_ns(msg: Any) -> int:
     return int(msg.header.stamp.sec) * _NS + int(msg.header.stamp.nanosec)
 
 
-def _decode_joint_state(raws: Sequence[bytes], log_ns: NDArray[np.int64], topic: str) -> dict[str, Any]:
-    first = M.deserialize(raws[0], M.JOINT_STATE)
+#: CDR payloads of a batch: a sequence of bytes, or an (n, size) uint8 array of equal-size messages.
+Raws = Sequence[bytes] | NDArray[np.uint8]
+
+
+class _Pieces:
+    """The messages of one decoded chunk, as consecutive pieces (each a :data:`Raws`).
+
+    The MCAP fast path hands over one piece per MCAP chunk, an (n, size)
+    view into the decompressed chunk: the fixed-layout decoders read their
+    fields straight out of it (one copy per field, none per message).
+    """
+
+    def __init__(self, pieces: Sequence[Raws]) -> None:
+        self.parts = [p for p in pieces if len(p)]
+        self.ends = np.cumsum([len(p) for p in self.parts], dtype=np.int64)
+
+    def __len__(self) -> int:
+        return int(self.ends[-1]) if self.ends.size else 0
+
+    def message(self, i: int) -> bytes:
+        """Message ``i`` as bytes."""
+        k = int(np.searchsorted(self.ends, i, side="right"))
+        return bytes(self.parts[k][i - (int(self.ends[k - 1]) if k else 0)])
+
+    def all_bytes(self) -> list[bytes]:
+        """Every message as bytes."""
+        out: list[bytes] = []
+        for part in self.parts:
+            out += mcap_index.as_bytes(part) if isinstance(part, np.ndarray) else list(part)
+        return out
+
+    def records(self, layout: M.CdrLayout) -> tuple[list[NDArray[Any]], NDArray[np.bool_]]:
+        """Each piece parsed with ``layout``, and which messages really have it."""
+        recs, oks = [], []
+        for part in self.parts:
+            rec, ok = layout.decode(part)
+            recs.append(rec)
+            oks.append(ok)
+        return recs, np.concatenate(oks)
+
+
+def _column(recs: Sequence[NDArray[Any]], name: str) -> NDArray[Any]:
+    """Field ``name`` of every record, one contiguous array."""
+    return np.concatenate([r[name] for r in recs])
+
+
+def _stamps(recs: Sequence[NDArray[Any]]) -> NDArray[np.int64]:
+    return np.concatenate([_stamp_ns(r["sec"], r["nanosec"]) for r in recs])
+
+
+def _decode_joint_state(raws: _Pieces, log_ns: NDArray[np.int64], topic: str) -> dict[str, Any]:
+    first = M.deserialize(raws.message(0), M.JOINT_STATE)
     names = tuple(first.name)
     counts = (len(first.position), len(first.velocity), len(first.effort))
     layout = M.joint_state_layout(names, *counts, frame_id=first.header.frame_id)
-    rec, ok = layout.decode(raws)
+    recs, ok = raws.records(layout)
     n = len(raws)
-    t_ns = _stamp_ns(rec["sec"], rec["nanosec"])
+    t_ns = _stamps(recs)
     cols = {}
     for key, count in zip(("position", "velocity", "effort"), counts, strict=True):
-        cols[key] = np.ascontiguousarray(rec[key]).reshape(n, count) if count else np.zeros((n, 0))
+        cols[key] = _column(recs, key).reshape(n, count) if count else np.zeros((n, 0))
     for i in np.flatnonzero(~ok).tolist():
-        msg = M.deserialize(raws[i], M.JOINT_STATE)
+        msg = M.deserialize(raws.message(i), M.JOINT_STATE)
         if tuple(msg.name) != names or (len(msg.position), len(msg.velocity), len(msg.effort)) != counts:
             raise BagError(f"{topic}: JointState message {i} of a chunk has names {list(msg.name)} and "
                            f"sizes {(len(msg.position), len(msg.velocity), len(msg.effort))}; "
@@ -95,16 +149,16 @@ def _decode_joint_state(raws: Sequence[bytes], log_ns: NDArray[np.int64], topic:
 
 
 def _decode_stamped_vector(msgtype: str, parts: tuple[str, str]) -> Callable[..., dict[str, Any]]:
-    def decode(raws: Sequence[bytes], log_ns: NDArray[np.int64], topic: str) -> dict[str, Any]:
-        first = M.deserialize(raws[0], msgtype)
+    def decode(raws: _Pieces, log_ns: NDArray[np.int64], topic: str) -> dict[str, Any]:
+        first = M.deserialize(raws.message(0), msgtype)
         layout = M.stamped_vector_layout(msgtype, first.header.frame_id)
-        rec, ok = layout.decode(raws)
-        t_ns = _stamp_ns(rec["sec"], rec["nanosec"])
+        recs, ok = raws.records(layout)
+        t_ns = _stamps(recs)
         names = [f"{p}_{a}" for p in parts for a in "xyz"]
-        cols = {name: np.array(rec[name], dtype=np.float64) for name in names}
+        cols = {name: _column(recs, name).astype(np.float64, copy=False) for name in names}
         body = "twist" if msgtype == M.TWIST_STAMPED else "wrench"
         for i in np.flatnonzero(~ok).tolist():
-            msg = M.deserialize(raws[i], msgtype)
+            msg = M.deserialize(raws.message(i), msgtype)
             t_ns[i] = _header_ns(msg)
             for name in names:
                 part, axis = name.split("_")
@@ -114,11 +168,11 @@ def _decode_stamped_vector(msgtype: str, parts: tuple[str, str]) -> Callable[...
     return decode
 
 
-def _decode_clock(raws: Sequence[bytes], log_ns: NDArray[np.int64], topic: str) -> dict[str, Any]:
-    rec, ok = M.clock_layout().decode(raws)
-    t_ns = _stamp_ns(rec["sec"], rec["nanosec"])
+def _decode_clock(raws: _Pieces, log_ns: NDArray[np.int64], topic: str) -> dict[str, Any]:
+    recs, ok = raws.records(M.clock_layout())
+    t_ns = _stamps(recs)
     for i in np.flatnonzero(~ok).tolist():
-        msg = M.deserialize(raws[i], M.CLOCK)
+        msg = M.deserialize(raws.message(i), M.CLOCK)
         t_ns[i] = int(msg.clock.sec) * _NS + int(msg.clock.nanosec)
     return {"t": _seconds(t_ns), "t_ns": t_ns, "log_t_ns": log_ns}
 
@@ -164,13 +218,27 @@ _DECODERS: dict[str, Callable[..., dict[str, Any]]] = {
 }
 
 
-def decode(msgtype: str, raws: Sequence[bytes], log_ns: Sequence[int] | NDArray[np.int64],
-           topic: str = "?") -> Chunk:
-    """Decode CDR messages of one type into a chunk dict (see :meth:`BagReader.iter_chunks`)."""
-    log = np.asarray(log_ns, dtype=np.int64)
-    if not raws:
+#: The decoders that read the pieces as they are (the fixed-layout batch codecs); the others get bytes.
+_PIECE_DECODERS = frozenset({M.JOINT_STATE, M.WRENCH_STAMPED, M.TWIST_STAMPED, M.CLOCK})
+
+
+def decode(msgtype: str, raws: Raws, log_ns: Sequence[int] | NDArray[np.int64], topic: str = "?") -> Chunk:
+    """Decode CDR messages of one type into a chunk dict (see :meth:`BagReader.iter_chunks`).
+
+    ``raws``: the messages as a sequence of bytes, or as an (n, size) uint8
+    array when they all have the same size (row i = message i).
+    """
+    return _decode_pieces(msgtype, [raws], np.asarray(log_ns, dtype=np.int64), topic)
+
+
+def _decode_pieces(msgtype: str, pieces: Sequence[Raws], log: NDArray[np.int64], topic: str) -> Chunk:
+    """:func:`decode` of messages given as consecutive pieces."""
+    raws = _Pieces(pieces)
+    if len(raws) == 0:
         return _empty(msgtype, topic)
-    return _chunk(_DECODERS.get(msgtype, _decode_generic(msgtype))(raws, log, topic), topic, msgtype)
+    if msgtype in _PIECE_DECODERS:
+        return _chunk(_DECODERS[msgtype](raws, log, topic), topic, msgtype)
+    return _chunk(_DECODERS.get(msgtype, _decode_generic(msgtype))(raws.all_bytes(), log, topic), topic, msgtype)
 
 
 def _empty(msgtype: str, topic: str = "?") -> Chunk:
@@ -251,6 +319,31 @@ class BagReader:
         """Topic name -> message type."""
         return {name: info.msgtype for name, info in self._open_reader().topics.items()}
 
+    @property
+    def namespace(self) -> str:
+        """The ROS namespace of the recorded cell ('/' for none).
+
+        From the bag metadata (the package's recorder writes it), else from the
+        topic names (a bag of ``ros2 bag record`` under ``/cell2`` holds
+        ``/cell2/encoder/joint_states``).
+
+        Raises
+        ------
+        BagError
+            The topics belong to several cells and the metadata does not say which.
+        """
+        recorded = self.metadata["custom_data"].get(NAMESPACE_KEY)
+        if recorded:
+            return T.normalize_namespace(str(recorded))
+        try:
+            return T.bag_namespace(self.topics)
+        except ParameterError as err:
+            raise BagError(f"{self.path}: {err}") from err
+
+    def resolve(self, name: str) -> str:
+        """Full topic name of the contract topic ``name`` (e.g. ``encoder/joint_states``) in this bag."""
+        return T.resolve(name, self.namespace)
+
     def message_count(self, topic: str) -> int:
         """Number of messages on ``topic`` (0 if absent)."""
         return sum(c.msgcount for c in self._open_reader().connections if c.topic == topic)
@@ -274,8 +367,9 @@ class BagReader:
             return
         custom = self.metadata["custom_data"]
         text = custom.get(SCENE_KEY)
-        if text is None and T.SCENE in self.topics:
-            for chunk in self.iter_chunks(T.SCENE, chunk_size=1):
+        scene_topic = self.resolve(T.SCENE.lstrip("/")) if text is None else T.SCENE
+        if text is None and scene_topic in self.topics:
+            for chunk in self.iter_chunks(scene_topic, chunk_size=1):
                 if chunk["data"]:
                     text = chunk["data"][0]
                 break
@@ -293,7 +387,7 @@ class BagReader:
 
     @property
     def scene(self) -> Scene | None:
-        """The recorded scene (metadata custom data, else /shear_cell/scene), or None."""
+        """The recorded scene (metadata custom data, else the bag's ``shear_cell/scene`` topic), or None."""
         self._load_scene()
         return self._scene
 
@@ -329,9 +423,11 @@ class BagReader:
         Notes
         -----
         For MCAP files the messages of ``topic`` are located through the
-        chunks' message indices (:mod:`shear_cell.recording.mcap_index`)
-        instead of scanning every record; ``fast=False`` forces the rosbags
-        reader (same messages, same order).
+        chunks' message indices (:mod:`shear_cell.recording.mcap_index`):
+        only the chunks holding the topic are decompressed, and chunks that
+        overlap in time are merged holding only the overlap in memory;
+        ``fast=False`` forces the rosbags reader (same messages, same order,
+        same chunks).
         """
         if isinstance(chunk_size, bool) or not isinstance(chunk_size, int) or chunk_size < 1:
             raise ParameterError("chunk_size", chunk_size, "an integer >= 1")
@@ -346,9 +442,9 @@ class BagReader:
             raise BagError(f"{self.path}: {topic} carries several message types ({', '.join(types)})")
         kind = types[0]
         if fast:
-            blocks = mcap_index.topic_messages(reader, topic)
-            if blocks is not None:
-                yield from self._chunks_from_blocks(blocks, kind, topic, chunk_size)
+            batches = mcap_index.topic_batches(reader, topic)
+            if batches is not None:
+                yield from self._chunks_from_batches(batches, kind, topic, chunk_size)
                 return
         raws: list[bytes] = []
         logs: list[int] = []
@@ -361,25 +457,31 @@ class BagReader:
         if raws:
             yield decode(kind, raws, logs, topic)
 
-    def _chunks_from_blocks(self, blocks: Iterator[tuple[NDArray[np.int64], list[bytes]]], msgtype: str,
-                            topic: str, chunk_size: int) -> Iterator[Chunk]:
-        raws: list[bytes] = []
-        logs: list[NDArray[np.int64]] = []
+    def _chunks_from_batches(self, batches: Iterator[mcap_index.Batch], msgtype: str, topic: str,
+                             chunk_size: int) -> Iterator[Chunk]:
+        """Decode the batches of the MCAP fast path ``chunk_size`` messages at a time."""
+        held: list[mcap_index.Batch] = []
         pending = 0
+
+        def flush() -> Chunk:
+            log = np.concatenate([b.log_ns for b in held]) if len(held) > 1 else held[0].log_ns
+            return _decode_pieces(msgtype, [b.payloads for b in held], log, topic)
+
         try:
-            for log_ns, block in blocks:
-                raws.extend(block)
-                logs.append(log_ns)
-                pending += len(block)
-                while pending >= chunk_size:
-                    log_all = np.concatenate(logs)
-                    yield decode(msgtype, raws[:chunk_size], log_all[:chunk_size], topic)
-                    raws, logs = raws[chunk_size:], [log_all[chunk_size:]]
-                    pending -= chunk_size
+            for batch in batches:
+                rest = batch
+                while len(rest):
+                    head, rest = rest.split(min(len(rest), chunk_size - pending))
+                    held.append(head)
+                    pending += len(head)
+                    if pending == chunk_size:
+                        out = flush()
+                        held, pending = [], 0
+                        yield out
+            if pending:
+                yield flush()
         except ValueError as err:
             raise BagError(f"{self.path}: {topic}: {err}") from err
-        if pending:
-            yield decode(msgtype, raws, np.concatenate(logs), topic)
 
     def read_all(self, topic: str) -> Chunk:
         """The whole topic in one chunk (for short bags and tests)."""

@@ -129,7 +129,12 @@ class TopicSpec:
 
 def contract_path() -> Path:
     """Path of topics.yaml: ``$SHEAR_CELL_TOPICS``, the source tree, then the ament share dirs."""
-    env = os.environ.get("SHEAR_CELL_TOPICS")
+    return _contract_path(os.environ.get("SHEAR_CELL_TOPICS"), os.environ.get("AMENT_PREFIX_PATH", ""))
+
+
+@functools.lru_cache(maxsize=8)
+def _contract_path(env: str | None, ament_prefix_path: str) -> Path:
+    """:func:`contract_path` for one environment (looked up once: the nodes ask at every tick)."""
     candidates = [Path(env)] if env else []
     candidates += share_candidates("msg_docs", "topics.yaml")
     for path in candidates:

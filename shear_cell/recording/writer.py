@@ -25,7 +25,10 @@ topics, in arrival order) or :meth:`BagWriter.write_blocks` (one
 time-sorted block per topic, e.g. fixed-size messages as a 2-D uint8
 array; the fastest path). MCAP chunks are zstd-compressed by default
 (readable by ``ros2 bag``, the ``mcap`` library and rosbags) and written by
-a background thread.
+a background thread. Blocks are cut into chunks by time, all topics
+together (one global order for every reader); batches in arrival order
+(a recorder's) put each busy topic into chunks of its own, so that
+reading one topic decompresses only its chunks (``chunking``).
 """
 from __future__ import annotations
 
@@ -49,7 +52,7 @@ from shear_cell.errors import BagError, ParameterError
 from shear_cell.recording import messages, topics
 from shear_cell.recording.bag_metadata import UNFINISHED_KEY, TopicEntry, metadata_dict, qos_text, write_metadata
 from shear_cell.recording.compression import COMPRESSIONS
-from shear_cell.recording.mcap_writer import McapFileWriter
+from shear_cell.recording.mcap_writer import CHUNKINGS, McapFileWriter
 from shear_cell.recording.signals import deferred_signals
 from shear_cell.recording.sqlite_writer import Sqlite3FileWriter
 from shear_cell.recording.storage import Block, StorageFullError, StorageWriter
@@ -60,6 +63,8 @@ STORAGES: tuple[str, ...] = ("mcap", "sqlite3")
 #: custom_data keys of the bag metadata written by shear_cell.
 SCENE_KEY = "shear_cell.scene"
 SEED_KEY = "shear_cell.seed"
+NAMESPACE_KEY = "shear_cell.namespace"
+"""custom_data key: the ROS namespace of the recorded cell ('/' = none)."""
 UNFINISHED_NOTE = "the writer has not finished this bag; if it is gone, run: shear-cell bag recover DIR"
 
 Storage = Literal["mcap", "sqlite3"]
@@ -99,6 +104,13 @@ class BagWriter:
         file (MCAP chunk closed, sqlite3 transaction committed), in [0, 60].
     threaded : bool
         MCAP: compress and write chunks in a background thread.
+    chunking : {'auto', 'time', 'topic'}
+        MCAP: which messages share a chunk. 'time': all topics, cut by log
+        time in :meth:`write_blocks` (chunks never overlap in time); 'topic':
+        each busy topic in chunks of its own, the quiet ones together (reading
+        one topic decompresses only its chunks); 'auto' (default): 'time' for
+        :meth:`write_blocks`, 'topic' for the other writes (a recorder's
+        arrival order). Every reader reads either.
     fsync : bool
         Also survive power loss (``fsync`` per chunk / synchronous commits).
 
@@ -113,7 +125,7 @@ class BagWriter:
     def __init__(self, path: str | Path, storage: Storage = "mcap", *,
                  metadata: Mapping[str, Any] | None = None, compression: str | None = None,
                  compression_level: int | None = None, chunk_size: int = 2**20, flush_period: float = 0.5,
-                 threaded: bool = True, fsync: bool = False) -> None:
+                 threaded: bool = True, chunking: str = "auto", fsync: bool = False) -> None:
         self.path = Path(path)
         if storage not in STORAGES:
             raise ParameterError("storage", storage, "one of " + ", ".join(STORAGES))
@@ -126,6 +138,8 @@ class BagWriter:
             raise ParameterError("chunk_size", chunk_size, "an integer >= 1024 (bytes)")
         if not (isinstance(flush_period, (int, float)) and math.isfinite(flush_period) and 0 <= flush_period <= 60):
             raise ParameterError("flush_period", flush_period, "a number of seconds in [0, 60]")
+        if chunking not in CHUNKINGS:
+            raise ParameterError("chunking", chunking, "one of " + ", ".join(CHUNKINGS))
         if self.path.exists():
             raise BagError(f"{self.path} exists already; refusing to overwrite it "
                            "(choose another output directory or remove it)")
@@ -136,6 +150,7 @@ class BagWriter:
         self._chunk_size = chunk_size
         self._flush_period = float(flush_period)
         self._threaded = bool(threaded)
+        self._chunking = chunking
         self._fsync = bool(fsync)
         self._custom = {str(k): v if isinstance(v, str) else str(v) for k, v in (metadata or {}).items()}
         self._file: StorageWriter | None = None
@@ -174,7 +189,7 @@ class BagWriter:
             if self.storage == "mcap":
                 self._file = McapFileWriter(self.file_path, compression=self.compression, level=self._level,
                                             chunk_size=self._chunk_size, flush_period=self._flush_period,
-                                            threaded=self._threaded, fsync=self._fsync,
+                                            threaded=self._threaded, chunking=self._chunking, fsync=self._fsync,
                                             library=f"shear_cell {__version__}")
             else:
                 self._file = Sqlite3FileWriter(self.file_path, flush_period=self._flush_period, fsync=self._fsync,
