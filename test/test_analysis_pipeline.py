@@ -281,5 +281,6 @@ def test_likelihood_is_not_promoted_for_a_landscape_it_does_not_model() -> None:
         v = flat[f"validity.{k}"]
         assert v["code"] == "wrong_landscape" and "'gamma'" in v["reason"], (k, v)
         assert np.isnan(flat[k])
-    assert res.likelihood is not None and f"gamma {res.likelihood.gamma:.4g}" in flat["validity.friction.gamma"]["reason"]
+    assert res.likelihood is not None
+    assert f"gamma {res.likelihood.gamma:.4g}" in flat["validity.friction.gamma"]["reason"]
     assert flat["validity.friction.binned.gamma"]["code"] != "wrong_landscape"

@@ -147,7 +147,7 @@ def test_bag_without_scene_asks_for_every_missing_value_at_once(bag_without_scen
 def test_progress_lines_when_stderr_is_not_a_terminal(bag: Path, tmp_path: Path) -> None:
     """stderr is a pipe here: the analysis says where it is in plain lines (a bar on a terminal)."""
     proc = _analyze(bag, "--out", tmp_path / "out", *QUICK, "--set", "chunk_size=2000", "--no-report",
-                    "--progress-interval", "0.01")
+                    "--progress-interval", "1e-6")
     assert proc.returncode == 0, proc.stderr
     lines = [ln for ln in proc.stderr.splitlines() if ln.startswith("analyze: ")]
     assert len(lines) >= 3 and "\r" not in proc.stderr, proc.stderr

@@ -128,3 +128,20 @@ def test_package_inits_only_re_export() -> None:
             if not ok:
                 bad.append(f"{m}: line {node.lineno}")
     assert not bad, "package __init__ files with code:\n" + "\n".join(bad)
+
+
+def _documented_layering() -> dict[str, set[str]]:
+    text = (ROOT / "docs" / "ARCHITECTURE.md").read_text(encoding="utf-8")
+    table = text.split("<!-- layering:begin -->", 1)[1].split("<!-- layering:end -->", 1)[0]
+    rows: dict[str, set[str]] = {}
+    for line in table.splitlines():
+        cells = [c.strip() for c in line.strip().strip("|").split("|")]
+        if len(cells) != 2 or cells[0] in ("package", "") or set(cells[0]) <= {"-"}:
+            continue
+        rows[cells[0].replace("\\_", "_")] = set() if cells[1] == "—" else {c.strip() for c in cells[1].split(",")}
+    return rows
+
+
+def test_the_documented_layering_is_the_checked_one() -> None:
+    """docs/ARCHITECTURE.md's table of who may import whom is the ``ALLOWED`` this module checks."""
+    assert _documented_layering() == ALLOWED
