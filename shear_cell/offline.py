@@ -44,6 +44,7 @@ from shear_cell.recording import topics as T  # noqa: N812 (T: the topic contrac
 from shear_cell.recording.mcap_writer import CHUNKINGS
 from shear_cell.recording.writer import SCENE_KEY, SEED_KEY, BagWriter
 from shear_cell.scenes import scene_to_yaml, validate_scene
+from shear_cell.scenes.schema import MAX_RATE
 from shear_cell.scenes.spec import Scene
 from shear_cell.seeds import check_seed
 
@@ -70,8 +71,8 @@ ENCODER_NAMES = ("motor", "plate")
 
 #: Largest stamp: builtin_interfaces/Time has int32 seconds.
 MAX_DURATION = float(2**31 - 1)
-#: Highest ground-truth rate (Hz): one sample per microsecond of simulated time.
-MAX_OUTPUT_RATE = 1e6
+#: Highest ground-truth rate (Hz): the scene schema's one rate bound (scenes.schema.MAX_RATE).
+MAX_OUTPUT_RATE = MAX_RATE
 #: Most samples of one stream held in memory per chunk (~100 MB per stream).
 MAX_CHUNK_SAMPLES = 10_000_000
 #: zstd shrinks these records at most ~10x (measured 4-10x); the disk check assumes 20x.
