@@ -54,7 +54,8 @@ def test_error_bound_on_quantized_sinusoid(window: int) -> None:
     # The bound is useful: small against the torque variations of the experiment (~0.03 N m).
     assert bound < 0.01
     # Quantization noise is close to white uniform noise: RMS acceleration error as predicted.
-    acc_err = est.acc[inner] + amp * w * w * np.sin(w * t[inner]) - 0 * bias_acc
+    # The residual after removing the filter's exact (smoothing) response to the sinusoid.
+    acc_err = est.acc[inner] + amp * w * w * np.sin(w * t[inner])
     pred = Q / np.sqrt(12) * np.sqrt(np.sum(c2**2)) / dt**2
     resid = acc_err - (h2 + w * w) * amp * np.sin(w * t[inner])
     assert np.std(resid) == pytest.approx(pred, rel=0.25)
