@@ -202,7 +202,7 @@ def main() -> int:
         benchlib.md_table(["loop", "ns per step", "/ numba"], loop),
         "",
         ("The compiled loop runs at C speed; with the landscape the cost per step is the landscape's "
-        "(four exact queries per rk4 step: section 2)."),
+        "(three new exact queries per rk4 step, the first stage reusing tau_s at the step's start: section 2)."),
         "",
         ("2. The quenched landscape: CPU per query at a spacing of 5e-6 rad (an rk4 stage at 0.05 rad/s and "
         "dt = 1e-4 s). The gamma law samples the geometry of the n-dimensional OU vector (two normals and a "
@@ -244,7 +244,7 @@ def main() -> int:
         benchlib.Target(11, 3, "stick phases O(1): one day at omega_D = 1e-5 rad/s (paper, ground truth 1 Hz)",
                         "< 1 s of compute", f"{paper_day[2]:.3g} s ({paper_day[3]} slips, stuck "
                         f"{100 * paper_day[4]:.2f} %)", None if smoke else paper_day[2] < 1.0,
-                        "the sticks cost O(1); the time left is the slips (rk4, dt 1e-4 s, 4 landscape queries "
+                        "the sticks cost O(1); the time left is the slips (rk4, dt 1e-4 s, 3 new landscape queries "
                         "per step); " + "; ".join(f"{r[0]} dt {r[1]:g} s: {r[2]:.3g} s" for r in day_runs
                                                    if (r[0], r[1]) != ("rk4", 1e-4))),
         benchlib.Target(11, 4, "overdamped stepper vs rk4 on the same slip (CPU per simulated second)",

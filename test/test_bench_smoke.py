@@ -96,9 +96,14 @@ def test_protocol_tolerates_missing_failing_and_old_scripts(fake_tree: Path) -> 
 
 
 def test_bench_run_smoke(tmp_path: Path) -> None:
-    """CI's smoke run: every benchmark on the protocol runs at tiny sizes and writes its section."""
-    proc = subprocess.run([sys.executable, str(RUN), "--smoke", "--out", str(tmp_path), "--timeout", "90"],
-                          capture_output=True, text=True, env=_env(), timeout=600, check=False, cwd=ROOT)
+    """CI's smoke run: every benchmark on the protocol runs at tiny sizes and writes its section.
+
+    The timeouts only catch a hung benchmark: they are wall-clock limits, and
+    on a shared machine under a load of 10-20 a smoke run that needs ~18 s of
+    CPU (bench_calibration) takes over two minutes of wall time.
+    """
+    proc = subprocess.run([sys.executable, str(RUN), "--smoke", "--out", str(tmp_path), "--timeout", "400"],
+                          capture_output=True, text=True, env=_env(), timeout=1800, check=False, cwd=ROOT)
     report = (tmp_path / "REPORT.md").read_text() if (tmp_path / "REPORT.md").is_file() else ""
     assert proc.returncode == 0, proc.stdout + proc.stderr + report[-3000:]
     runs = json.loads((tmp_path / "report" / "_runs.json").read_text())

@@ -134,9 +134,10 @@ def test_stop_located_inside_step(scheme):
     model = Model(2, np.array([0.1, 0.0, 0.1, 0.0]), inertia, kappa, sid, h)  # Coulomb law
     land = make_landscape(LandscapeSpec(law="none"), 0)
     drv = DriveArrays(np.array([0.0]), np.array([0.0]), np.array([0.0]), np.array([0.0]))  # motor at rest
-    _, _, v1 = slip_step(model, drv, land, h, 0.0, s0, 0.0, v0, 0)
+    ts0, slot = 0.0, 0  # tau_s at the step's start (no landscape), descent path of the stages
+    _, _, v1 = slip_step(model, drv, land, h, 0.0, s0, 0.0, v0, 0, ts0, slot)
     assert v1 < 0
-    x, _, _, v_stop = _locate_stop(model, drv, land, h, 0.0, s0, 0.0, v0, 0, v1)
+    x, _, _, v_stop = _locate_stop(model, drv, land, h, 0.0, s0, 0.0, v0, 0, v1, ts0)
     assert abs(v_stop) < V_TOL == 1e-13
     # exact: I v'' = -kappa v -> v = v0 cos(w t) - (tau0 - kappa s0)/(I w) sin(w t)
     w = np.sqrt(kappa / inertia)

@@ -30,9 +30,9 @@ from dataclasses import dataclass
 from typing import Protocol
 
 import numpy as np
-from numba import njit
 
 from shear_cell.errors import ParameterError
+from shear_cell.plate.jit import kernel
 from shear_cell.scenes.spec import FrictionSpec
 
 LOG, LINEAR, COULOMB = 0, 1, 2
@@ -159,7 +159,7 @@ def friction_torque(spec: FrictionSpec, v: np.ndarray | float) -> np.ndarray:
 # ---------------------------------------------------------------- compiled evaluation
 
 
-@njit(cache=True)
+@kernel()
 def tau_d(law: int, p: np.ndarray, v: float) -> float:
     """Dynamic friction torque (N m) at velocity v (rad/s); C1-continued for v < 0."""
     tau0 = float(p[0])
@@ -174,7 +174,7 @@ def tau_d(law: int, p: np.ndarray, v: float) -> float:
     return tau0
 
 
-@njit(cache=True)
+@kernel()
 def dtau_d(law: int, p: np.ndarray, v: float) -> float:
     """Slope d tau_d / d v (N m s/rad) at v; that of the continuation for v < 0."""
     gam = float(p[1])
@@ -188,7 +188,7 @@ def dtau_d(law: int, p: np.ndarray, v: float) -> float:
     return 0.0
 
 
-@njit(cache=True)
+@kernel()
 def static_threshold(law: int, p: np.ndarray) -> float:
     """Static friction threshold tau_d(0) + static_excess (N m), without tau_s."""
     return float(tau_d(law, p, 0.0) + p[3])

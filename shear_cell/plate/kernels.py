@@ -66,11 +66,11 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-from numba import njit
 
 from shear_cell.motor.drive import integral, reach_time, seg_index, seg_integral, seg_omega
-from shear_cell.plate.friction import LINEAR, LOG, static_threshold, tau_d
-from shear_cell.plate.landscape import LI_FULL, LI_LAW, NONE, LandscapeState, evaluate, keep_from
+from shear_cell.plate.friction import LINEAR, LOG, static_threshold
+from shear_cell.plate.jit import kernel
+from shear_cell.plate.landscape import LI_FULL, LI_LAW, NONE, LandscapeState, evaluate_slot, keep_from
 
 __all__ = [
     "N_OUT",
@@ -140,7 +140,7 @@ class DriveArrays(NamedTuple):
     thk: np.ndarray
 
 
-@njit(cache=True)
+@kernel()
 def _phi1(x: float) -> float:
     """(1 - exp(-x)) / x, accurate for small x."""
     if x < 1e-3:
@@ -148,7 +148,7 @@ def _phi1(x: float) -> float:
     return -math.expm1(-x) / x
 
 
-@njit(cache=True)
+@kernel()
 def _phi2(x: float) -> float:
     """(x - 1 + exp(-x)) / x^2, accurate for small x."""
     if x < 1e-2:
@@ -156,15 +156,15 @@ def _phi2(x: float) -> float:
     return (x + math.expm1(-x)) / (x * x)
 
 
-@njit(cache=True, inline="always")
-def _tau_s(land: LandscapeState, phi: float) -> float:
-    """tau_s(phi), skipping the call entirely without a landscape."""
+@kernel(inline=True)
+def _tau_s(land: LandscapeState, phi: float, slot: int) -> float:
+    """tau_s(phi) on descent path ``slot``, skipping the call entirely without a landscape."""
     if land.li[LI_LAW] == NONE:
         return 0.0
-    return evaluate(land, phi)
+    return evaluate_slot(land, phi, slot)
 
 
-@njit(cache=True, inline="always")
+@kernel(inline=True)
 def _td(law: int, tau0: float, gam: float, w0: float, v: float) -> float:
     """tau_d(v) on scalars (same formulas as friction.tau_d, no array argument)."""
     if law == LOG:
@@ -176,11 +176,14 @@ def _td(law: int, tau0: float, gam: float, w0: float, v: float) -> float:
     return tau0
 
 
-@njit(cache=True, inline="always")
+@kernel(inline=True)
 def slip_step(m: Model, drv: DriveArrays, land: LandscapeState, h: float, t: float, s: float,
-              phi: float, v: float, kseg: int) -> tuple[float, float, float]:
+              phi: float, v: float, kseg: int, ts0: float, slot: int) -> tuple[float, float, float]:
     """One step of length ``h`` (s) from (t, s, phi, v) inside drive segment ``kseg``.
 
+    ``ts0`` is tau_s(phi) (N m; the caller has it: every step, its retakes
+    by the stop finder and its output samples start at the same angle);
+    the other stages query the landscape on descent path ``slot``.
     Returns ``(s1, phi1, v1)``; ``v1`` may be negative (the caller then
     locates the stop, or, overdamped, sticks). For ``overdamped`` the
     incoming ``v`` is ignored and ``v1 = (kappa s1 - tau0 - tau_s(phi1)) / gamma``.
@@ -202,7 +205,6 @@ def slip_step(m: Model, drv: DriveArrays, land: LandscapeState, h: float, t: flo
     # drive integral over [t, t + h] inside the segment
     dth = h * (wseg + 0.5 * sig * ((t - t0k) + (t + h - t0k)))
     if m.scheme == OVERDAMPED:
-        ts0 = evaluate(land, phi) if noisy else 0.0
         f0 = kappa * s - tau0 - ts0
         lam = kappa / gam
         x = lam * h
@@ -210,10 +212,10 @@ def slip_step(m: Model, drv: DriveArrays, land: LandscapeState, h: float, t: flo
         f1 = f0 * math.exp(-x) + kappa * (w_a * h * _phi1(x) + sig * h * h * _phi2(x))
         s1 = s + (f1 - f0) / kappa
         phi1 = phi + (dth - (s1 - s))
-        ts1 = evaluate(land, phi1) if noisy else 0.0
+        ts1 = evaluate_slot(land, phi1, slot) if noisy else 0.0
         return s1, phi1, (kappa * s1 - tau0 - ts1) / gam
     inv_i = 1.0 / m.inertia
-    ts = evaluate(land, phi) if noisy else 0.0
+    ts = ts0
     if m.scheme == EULER:
         acc = (kappa * s - _td(law, tau0, gam, w0, v) - ts) * inv_i
         if law == LOG:
@@ -238,7 +240,7 @@ def slip_step(m: Model, drv: DriveArrays, land: LandscapeState, h: float, t: flo
     k2p = max(v2, 0.0)
     k2s = w_m - k2p
     if noisy:
-        ts = evaluate(land, p2)
+        ts = evaluate_slot(land, p2, slot)
     k2v = (kappa * s2 - _td(law, tau0, gam, w0, v2) - ts) * inv_i
     if m.scheme == RK2:
         return s + h * k2s, phi + h * k2p, v + h * k2v
@@ -249,7 +251,7 @@ def slip_step(m: Model, drv: DriveArrays, land: LandscapeState, h: float, t: flo
     k3p = max(v3, 0.0)
     k3s = w_m - k3p
     if noisy:
-        ts = evaluate(land, p3)
+        ts = evaluate_slot(land, p3, slot)
     k3v = (kappa * s3 - _td(law, tau0, gam, w0, v3) - ts) * inv_i
     s4 = s + h * k3s
     p4 = phi + h * k3p
@@ -257,7 +259,7 @@ def slip_step(m: Model, drv: DriveArrays, land: LandscapeState, h: float, t: flo
     k4p = max(v4, 0.0)
     k4s = w_b - k4p
     if noisy:
-        ts = evaluate(land, p4)
+        ts = evaluate_slot(land, p4, slot)
     k4v = (kappa * s4 - _td(law, tau0, gam, w0, v4) - ts) * inv_i
     c = h / 6.0
     return (s + c * (k1s + 2.0 * k2s + 2.0 * k3s + k4s),
@@ -265,9 +267,9 @@ def slip_step(m: Model, drv: DriveArrays, land: LandscapeState, h: float, t: flo
             v + c * (k1v + 2.0 * k2v + 2.0 * k3v + k4v))
 
 
-@njit(cache=True)
+@kernel()
 def _locate_stop(m: Model, drv: DriveArrays, land: LandscapeState, h: float, t: float, s: float,
-                 phi: float, v: float, kseg: int, v_end: float) -> tuple[float, float, float, float]:
+                 phi: float, v: float, kseg: int, v_end: float, ts0: float) -> tuple[float, float, float, float]:
     """Step length x in [0, h] at which the step's end velocity is 0 (inertial schemes).
 
     Illinois regula falsi on g(x) = v1(x), with g(0) = v >= 0 and
@@ -294,7 +296,7 @@ def _locate_stop(m: Model, drv: DriveArrays, land: LandscapeState, h: float, t: 
                 x = 0.5 * (lo + hi)
         if not (lo < x < hi):
             break
-        s1, p1, g = slip_step(m, drv, land, x, t, s, phi, v, kseg)
+        s1, p1, g = slip_step(m, drv, land, x, t, s, phi, v, kseg, ts0, 0)
         if 0.0 <= g < V_TOL:
             return x, s1, p1, g
         if g > 0.0:
@@ -314,7 +316,7 @@ def _locate_stop(m: Model, drv: DriveArrays, land: LandscapeState, h: float, t: 
     return lo, s_lo, p_lo, glo
 
 
-@njit(cache=True, inline="always")
+@kernel(inline=True)
 def _seg_at(tk: np.ndarray, k: int, t: float) -> int:
     """Segment containing ``t``, searching forward from segment ``k`` (amortized O(1): t never decreases)."""
     while k + 1 < tk.size and tk[k + 1] <= t:
@@ -322,7 +324,7 @@ def _seg_at(tk: np.ndarray, k: int, t: float) -> int:
     return k
 
 
-@njit(cache=True, inline="always")
+@kernel(inline=True)
 def _emit(out: np.ndarray, n: int, m: Model, drv: DriveArrays, k: int, t: float, s: float, phi: float,
           v: float, stuck: bool, ts: float) -> None:
     """Write sample row ``n`` at time ``t`` inside drive segment ``k``."""
@@ -336,12 +338,12 @@ def _emit(out: np.ndarray, n: int, m: Model, drv: DriveArrays, k: int, t: float,
         out[n, O_TD] = m.kappa * s - ts
         out[n, O_STUCK] = 1.0
     else:
-        out[n, O_TD] = tau_d(m.law, m.fp, v)
+        out[n, O_TD] = _td(m.law, m.fp[0], m.fp[1], m.fp[2], v)
         out[n, O_STUCK] = 0.0
     out[n, O_TS] = ts
 
 
-@njit(cache=True, inline="always")
+@kernel(inline=True)
 def _record(ev: np.ndarray, n_ev: int, t: float, kind: float, phi: float, s: float) -> None:
     ev[n_ev, E_T] = t
     ev[n_ev, E_KIND] = kind
@@ -349,7 +351,7 @@ def _record(ev: np.ndarray, n_ev: int, t: float, kind: float, phi: float, s: flo
     ev[n_ev, E_S] = s
 
 
-@njit(cache=True)
+@kernel()
 def advance(st: np.ndarray, m: Model, drv: DriveArrays, land: LandscapeState, period: float,
             k0: int, k1: int, out: np.ndarray, ev: np.ndarray) -> tuple[int, int, int]:
     """Advance the state through the samples ``k0 .. k1`` (times ``k * period``).
@@ -395,7 +397,7 @@ def advance(st: np.ndarray, m: Model, drv: DriveArrays, land: LandscapeState, pe
         t_s = k * period
         if stuck:
             if t_det < 0.0:  # once per stick (and per call): phi and the drive are fixed meanwhile
-                ts = _tau_s(land, phi)
+                ts = _tau_s(land, phi, 0)
                 if math.isnan(ts):
                     status = LEFT_WINDOW
                     break
@@ -417,7 +419,7 @@ def advance(st: np.ndarray, m: Model, drv: DriveArrays, land: LandscapeState, pe
             kseg = _seg_at(tk, kseg, t)
             continue
         if t == t_s:
-            ts = _tau_s(land, phi)
+            ts = _tau_s(land, phi, 0)
             kseg = _seg_at(tk, kseg, t)
             _emit(out, n, m, drv, kseg, t, s, phi, v, False, ts)
             n += 1
@@ -429,7 +431,8 @@ def advance(st: np.ndarray, m: Model, drv: DriveArrays, land: LandscapeState, pe
             t_end = tk[kseg + 1]
         h = t_end - t
         keep_from(land, phi)  # the step, its retake and its samples never look below phi
-        s1, p1, v1 = slip_step(m, drv, land, h, t, s, phi, v, kseg)
+        ts0 = _tau_s(land, phi, 0)  # the first stage of the step, its retakes and its samples
+        s1, p1, v1 = slip_step(m, drv, land, h, t, s, phi, v, kseg, ts0, 0)
         if land.li[LI_FULL] != 0:
             status = RING_FULL
             break
@@ -438,12 +441,12 @@ def advance(st: np.ndarray, m: Model, drv: DriveArrays, land: LandscapeState, pe
         if not (v1 >= 0.0):
             if math.isnan(v1) or math.isnan(s1) or math.isnan(p1):
                 status = NOT_FINITE
-                if math.isnan(_tau_s(land, phi)):
+                if math.isnan(ts0):
                     status = LEFT_WINDOW
                 break
             stop = True
             if not overdamped:
-                x, s1, p1, v1 = _locate_stop(m, drv, land, h, t, s, phi, v, kseg, v1)
+                x, s1, p1, v1 = _locate_stop(m, drv, land, h, t, s, phi, v, kseg, v1, ts0)
                 if land.li[LI_FULL] != 0:
                     status = RING_FULL
                     break
@@ -464,10 +467,10 @@ def advance(st: np.ndarray, m: Model, drv: DriveArrays, land: LandscapeState, pe
         while k <= k1 and k * period < t_end:
             t_s = k * period
             if held:
-                ts = _tau_s(land, phi)
+                ts = ts0
                 _emit(out, n, m, drv, kseg, t_s, s + seg_integral(tk, wk, sk, kseg, t, t_s), phi, 0.0, True, ts)
             else:
-                sp, pp, vp = slip_step(m, drv, land, t_s - t, t, s, phi, v, kseg)
+                sp, pp, vp = slip_step(m, drv, land, t_s - t, t, s, phi, v, kseg, ts0, 1)
                 if not (vp >= 0.0):
                     vp = 0.0  # just before a stop, within the root finder's tolerance
                 # the plate never moves backwards: keep the samples of a step
@@ -478,7 +481,7 @@ def advance(st: np.ndarray, m: Model, drv: DriveArrays, land: LandscapeState, pe
                 sp += pp - pc
                 pp = pc
                 p_prev = pc
-                ts = _tau_s(land, pp)
+                ts = _tau_s(land, pp, 1)
                 if land.li[LI_FULL] != 0:
                     status = RING_FULL
                     break

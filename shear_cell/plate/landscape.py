@@ -28,7 +28,11 @@ Construction of the ``ou`` law (one Ornstein-Uhlenbeck process X of rate
    approximation, relative error < 1.2e-9), so a value is reproducible
    without storing it. The descent path of the last query is cached (per
    level), so nearby queries -- the integrator moves forward by small
-   steps -- only redo the last levels.
+   steps -- only redo the levels below the cell the two share. There are
+   two such paths (*slots*): the integrator's steps use slot 0 and its
+   output samples slot 1, so a sample does not undo the step's path. The
+   hash prefix of every level of the current base cell is kept too, so a
+   level costs one splitmix64 round per deviate.
 
 The ``gamma`` law is ``Y = |X|^2`` for an n-dimensional isotropic OU vector
 X (``n = 2 r`` unit-variance components of rate ``b = a/2``, ``r =
@@ -57,14 +61,14 @@ import math
 from typing import Any, NamedTuple
 
 import numpy as np
-from numba import njit
 
 from shear_cell.errors import ParameterError, SimulationError
+from shear_cell.plate.jit import kernel
 from shear_cell.scenes.spec import LandscapeSpec
 from shear_cell.seeds import check_seed
 
-__all__ = ["LANDSCAPE_LAWS", "RING", "Landscape", "LandscapeState", "evaluate", "grow_ring", "keep_from",
-           "make_landscape"]
+__all__ = ["LANDSCAPE_LAWS", "RING", "SLOTS", "Landscape", "LandscapeState", "evaluate", "evaluate_slot", "grow_ring",
+           "keep_from", "make_landscape"]
 
 RING = 4096
 FINEST = 1e-12  # rad, finest dyadic cell
@@ -75,7 +79,11 @@ MAX_SHAPE = 1e6
 
 # indices of the integer state/parameter vector ``li``
 LI_LAW, LI_NCOMP, LI_DEPTH, LI_HI, LI_CI, LI_CJ, LI_KEEP, LI_FULL = 0, 1, 2, 3, 4, 5, 6, 7
-N_LI = 8
+N_LI = 10
+#: number of cached descent paths (slot 0: the integrator's steps, slot 1: output samples)
+SLOTS = 2
+#: offset of a slot's (cached base cell, cached dyadic index) pair in ``li``: LI_CI + 4 * slot
+_SLOT_STRIDE = 4
 # indices of the float parameter vector ``lf``
 LF_H0, LF_ORIGIN, LF_RHO0, LF_SD0, LF_SIGMA, LF_SCALE, LF_OFFSET = 0, 1, 2, 3, 4, 5, 6
 # degrees of freedom of the chi-square draws of the gamma law: first node, base step, refinement
@@ -107,31 +115,34 @@ class LandscapeState(NamedTuple):
 
     The tuple is immutable; its arrays are updated by every query (the
     generation counter and cache keys in ``li``, the ring buffer ``base``,
-    the descent cache ``cache``). Values never depend on that state, only
-    the cost of a query does.
+    the descent caches ``cache`` and ``keys``). Values never depend on that
+    state, only the cost of a query does.
 
     Attributes
     ----------
-    seed : ndarray of uint64, shape (2,)
-        The seed, then the hash prefix of the cached base cell.
+    seed : ndarray of uint64, shape (1 + SLOTS,)
+        The seed, then the hash prefix of each slot's cached base cell.
     li : ndarray of int64, shape (N_LI,)
-        Law, number of components n, depth L, furthest base node, cached
-        base cell, cached dyadic index, the oldest base node a caller still
-        needs (-1: none) and a flag set when keeping it would overflow the
-        ring (``LI_*``; the caller then grows the ring, :func:`grow_ring`).
+        Law, number of components n, depth L, furthest base node, slot 0's
+        cached base cell and dyadic index, the oldest base node a caller
+        still needs (-1: none), a flag set when keeping it would overflow
+        the ring (``LI_*``; the caller then grows the ring,
+        :func:`grow_ring`), then slot 1's cached base cell and dyadic index.
     lf : ndarray of float64, shape (N_LF,)
         h0 (rad), origin (rad), rho and sd of the base step, sigma, the
         output scale (N m) and offset, chi-square degrees of freedom (``LF_*``).
     base : ndarray, shape (1, RING) (ou) or (3, RING) (gamma)
         Ring buffer of base nodes: X_i (ou); ``|X_i|`` and the coordinates
         of X_{i+1} in the frame of X_i (gamma).
-    cache : ndarray, shape (L + 1, 3)
-        The cell of the last query at every level: ``(X_l, X_r, -)`` (ou)
-        or ``(p, q1, q2)`` (gamma).
+    cache : ndarray, shape (SLOTS, L + 1, 3)
+        Per slot, the cell of its last query at every level: ``(X_l, X_r,
+        -)`` (ou) or ``(p, q1, q2)`` (gamma).
     mc : ndarray, shape (L + 1,)
         Bridge mean coefficient ``rho / (1 + rho^2)`` per level.
     sdl : ndarray, shape (L + 1,)
         Bridge standard deviation per level.
+    keys : ndarray of uint64, shape (SLOTS, L + 1)
+        Per slot, the hash prefix of every level of its cached base cell.
     """
 
     seed: np.ndarray
@@ -141,12 +152,21 @@ class LandscapeState(NamedTuple):
     cache: np.ndarray
     mc: np.ndarray
     sdl: np.ndarray
+    keys: np.ndarray
+
+
+def _initial_li(law_id: int, ncomp: int, depth: int) -> np.ndarray:
+    li = np.zeros(N_LI, dtype=np.int64)
+    li[[LI_LAW, LI_NCOMP, LI_DEPTH]] = law_id, ncomp, depth
+    li[[LI_HI, LI_KEEP]] = -1
+    li[[LI_CI + _SLOT_STRIDE * k for k in range(SLOTS)]] = -1
+    return li
 
 
 def _none_state(seed: int) -> LandscapeState:
-    li = np.array([NONE, 0, 0, -1, -1, 0, -1, 0], dtype=np.int64)
-    return LandscapeState(np.array([seed, 0], dtype=np.uint64), li, np.zeros(N_LF),
-                          np.zeros((0, 1)), np.zeros((1, 3)), np.zeros(1), np.zeros(1))
+    return LandscapeState(np.array([seed] + [0] * SLOTS, dtype=np.uint64), _initial_li(NONE, 0, 0),
+                          np.zeros(N_LF), np.zeros((0, 1)), np.zeros((SLOTS, 1, 3)), np.zeros(1), np.zeros(1),
+                          np.zeros((SLOTS, 1), dtype=np.uint64))
 
 
 def make_landscape(spec: LandscapeSpec, seed: int) -> LandscapeState:
@@ -206,9 +226,9 @@ def make_landscape(spec: LandscapeSpec, seed: int) -> LandscapeState:
         one_m = -math.expm1(-2.0 * b * half)  # 1 - rho^2
         mc[lev] = rho / (1.0 + rho * rho)
         sdl[lev] = sigma * math.sqrt(one_m / (1.0 + rho * rho))
-    li = np.array([law_id, ncomp, depth, -1, -1, 0, -1, 0], dtype=np.int64)
-    seed_arr = np.array([seed, 0], dtype=np.uint64)
-    return LandscapeState(seed_arr, li, lf, np.zeros((rows, RING)), np.zeros((depth + 1, 3)), mc, sdl)
+    seed_arr = np.array([seed] + [0] * SLOTS, dtype=np.uint64)
+    return LandscapeState(seed_arr, _initial_li(law_id, ncomp, depth), lf, np.zeros((rows, RING)),
+                          np.zeros((SLOTS, depth + 1, 3)), mc, sdl, np.zeros((SLOTS, depth + 1), dtype=np.uint64))
 
 
 LANDSCAPE_LAWS: dict[str, str] = {
@@ -262,7 +282,7 @@ class Landscape:
 # ---------------------------------------------------------------- compiled core
 
 
-@njit(cache=True, inline="always")
+@kernel(inline=True)
 def _mix(z: np.uint64) -> np.uint64:
     z = z + _GOLD
     z = (z ^ (z >> _S30)) * _C1
@@ -270,13 +290,13 @@ def _mix(z: np.uint64) -> np.uint64:
     return z ^ (z >> _S31)
 
 
-@njit(cache=True)
+@kernel()
 def hash_key(seed: np.uint64, comp: int, i: Int) -> np.uint64:
     """Hash prefix of (seed, component, base index)."""
     return _mix(_mix(seed ^ _mix(np.uint64(comp))) ^ np.uint64(i))
 
 
-@njit(cache=True, inline="always")
+@kernel(inline=True)
 def _ndtri(p: float) -> float:
     """Inverse standard normal CDF, Acklam's rational approximation.
 
@@ -303,25 +323,49 @@ def _ndtri(p: float) -> float:
                  + 6.680131188771972e+01) * r - 1.328068155288572e+01) * r + 1.0))
 
 
-@njit(cache=True, inline="always")
+@kernel(inline=True)
 def _unit(h: np.uint64) -> float:
     """53-bit uniform in (0, 1), never 0 or 1."""
     return (float(h >> _S11) + 0.5) * _TWO53
 
 
-@njit(cache=True)
+@kernel(inline=True)
+def _level_key(key: np.uint64, level: int) -> np.uint64:
+    """Hash prefix of (key, level): the part of every deviate of a level that its index does not change."""
+    return _mix(key ^ np.uint64(level))
+
+
+@kernel(inline=True)
+def _cell_key(level_key: np.uint64, j: Int) -> np.uint64:
+    """Hash prefix of (key, level, j) from the level's prefix (:func:`_level_key`)."""
+    return _mix(level_key ^ np.uint64(j))
+
+
+@kernel(inline=True)
+def _pre_normal(pre: np.uint64) -> float:
+    """Standard normal deviate of a (key, level, j) prefix (sub-stream 0)."""
+    return _ndtri(_unit(pre))
+
+
+@kernel(inline=True)
+def _pre_uniform(pre: np.uint64, sub: int) -> float:
+    """Uniform deviate of sub-stream ``sub >= 1`` of a (key, level, j) prefix."""
+    return _unit(_mix(pre ^ np.uint64(sub)))
+
+
+@kernel()
 def key_normal(key: np.uint64, level: int, j: Int) -> float:
     """Standard normal deviate keyed by (key, level, j): splitmix64 -> 53-bit uniform -> ndtri."""
-    return _ndtri(_unit(_mix(_mix(key ^ np.uint64(level)) ^ np.uint64(j))))
+    return _pre_normal(_cell_key(_level_key(key, level), j))
 
 
-@njit(cache=True, inline="always")
+@kernel(inline=True)
 def _sub_uniform(key: np.uint64, level: int, j: Int, sub: int) -> float:
     """Uniform deviate keyed by (key, level, j, sub); sub >= 1 (sub 0 is :func:`key_normal`)."""
-    return _unit(_mix(_mix(_mix(key ^ np.uint64(level)) ^ np.uint64(j)) ^ np.uint64(sub)))
+    return _pre_uniform(_cell_key(_level_key(key, level), j), sub)
 
 
-@njit(cache=True)
+@kernel()
 def hash_normal(seed: np.uint64, comp: int, level: int, i: int, j: int) -> float:
     """Standard normal deviate keyed by (seed, comp, level, i, j)."""
     return key_normal(hash_key(seed, comp, i), level, j)
@@ -335,7 +379,29 @@ def _mt_constants(dof: float) -> tuple[float, float]:
     return d, 1.0 / math.sqrt(9.0 * d)
 
 
-@njit(cache=True)
+@kernel(inline=True)
+def _pre_chi_square(dof: float, d: float, c: float, pre: np.uint64) -> float:
+    """:func:`chi_square` from the (key, level, j) prefix of its draws."""
+    if dof < 0.5:
+        return 0.0
+    if dof < 1.5:
+        z = _ndtri(_pre_uniform(pre, _SUB_CHI))
+        return z * z
+    for attempt in range(64):
+        sub = _SUB_CHI + 2 * attempt
+        x = _ndtri(_pre_uniform(pre, sub))
+        w = 1.0 + c * x
+        if w <= 0.0:
+            continue
+        w = w * w * w
+        u = _pre_uniform(pre, sub + 1)
+        x2 = x * x
+        if u < 1.0 - 0.0331 * x2 * x2 or math.log(u) < 0.5 * x2 + d * (1.0 - w + math.log(w)):
+            return 2.0 * d * w
+    return 2.0 * d  # pragma: no cover - 64 rejections in a row (probability < 1e-100)
+
+
+@kernel()
 def chi_square(dof: float, d: float, c: float, key: np.uint64, level: int, j: Int) -> float:
     """Chi-square deviate with integer ``dof >= 0`` keyed by (key, level, j).
 
@@ -344,26 +410,10 @@ def chi_square(dof: float, d: float, c: float, key: np.uint64, level: int, j: In
     :func:`_mt_constants`), each attempt keyed by its own sub-streams, so
     the value is a pure function of the key.
     """
-    if dof < 0.5:
-        return 0.0
-    if dof < 1.5:
-        z = _ndtri(_sub_uniform(key, level, j, _SUB_CHI))
-        return z * z
-    for attempt in range(64):
-        sub = _SUB_CHI + 2 * attempt
-        x = _ndtri(_sub_uniform(key, level, j, sub))
-        w = 1.0 + c * x
-        if w <= 0.0:
-            continue
-        w = w * w * w
-        u = _sub_uniform(key, level, j, sub + 1)
-        x2 = x * x
-        if u < 1.0 - 0.0331 * x2 * x2 or math.log(u) < 0.5 * x2 + d * (1.0 - w + math.log(w)):
-            return 2.0 * d * w
-    return 2.0 * d  # pragma: no cover - 64 rejections in a row (probability < 1e-100)
+    return _pre_chi_square(dof, d, c, _cell_key(_level_key(key, level), j))
 
 
-@njit(cache=True)
+@kernel()
 def _ensure_base(land: LandscapeState, upto: Int) -> None:
     li = land.li
     lf = land.lf
@@ -406,33 +456,30 @@ def _ensure_base(land: LandscapeState, upto: Int) -> None:
         li[LI_HI] = j
 
 
-@njit(cache=True)
-def _refine_gamma(land: LandscapeState, start: int, jl: np.int64) -> None:
-    """Descend the cached (p, q1, q2) cell from level ``start`` to the depth for dyadic index ``jl``."""
-    cache = land.cache
-    depth = land.li[LI_DEPTH]
-    ncomp = land.li[LI_NCOMP]
-    dofr = land.lf[LF_DOFR]
-    mt_d = land.lf[LF_MTR]
-    mt_c = land.lf[LF_MTR + 1]
-    key = land.seed[1]
+@kernel(inline=True)
+def _refine_gamma(cache: np.ndarray, keys: np.ndarray, mcl: np.ndarray, sdl: np.ndarray, lf: np.ndarray,
+                  ncomp: int, depth: int, start: int, jl: np.int64) -> None:
+    """Descend one slot's cached (p, q1, q2) cell from level ``start`` to the depth for dyadic index ``jl``."""
+    dofr = lf[LF_DOFR]
+    mt_d = lf[LF_MTR]
+    mt_c = lf[LF_MTR + 1]
+    p = cache[start, 0]
+    q1 = cache[start, 1]
+    q2 = cache[start, 2]
     for lev in range(start + 1, depth + 1):
         parent = jl >> np.int64(depth - lev + 1)
         right = (jl >> np.int64(depth - lev)) & np.int64(1)
-        mc = land.mc[lev]
-        sd = land.sdl[lev]
-        p = cache[lev - 1, 0]
-        q1 = cache[lev - 1, 1]
-        q2 = cache[lev - 1, 2]
-        z1 = _ndtri(_sub_uniform(key, lev, parent, _SUB_Z1))
-        z2 = _ndtri(_sub_uniform(key, lev, parent, _SUB_Z2)) if ncomp >= 2 else 0.0
+        mc = mcl[lev]
+        sd = sdl[lev]
+        pre = _cell_key(keys[lev], parent)
+        z1 = _ndtri(_pre_uniform(pre, _SUB_Z1))
+        z2 = _ndtri(_pre_uniform(pre, _SUB_Z2)) if ncomp >= 2 else 0.0
         m1 = mc * (p + q1) + sd * z1
         m2 = mc * q2 + sd * z2
-        m3 = sd * math.sqrt(chi_square(dofr, mt_d, mt_c, key, lev, parent))
+        m3 = sd * math.sqrt(_pre_chi_square(dofr, mt_d, mt_c, pre))
         if right == 0:  # (X_l, X_m): X_l stays the first axis
-            cache[lev, 0] = p
-            cache[lev, 1] = m1
-            cache[lev, 2] = math.sqrt(m2 * m2 + m3 * m3)
+            q1 = m1
+            q2 = math.sqrt(m2 * m2 + m3 * m3)
         else:  # (X_m, X_r) in the frame of X_m; X_r = (q1, q2, 0)
             nm = math.sqrt(m1 * m1 + m2 * m2 + m3 * m3)
             if nm > 0.0:
@@ -442,34 +489,38 @@ def _refine_gamma(land: LandscapeState, start: int, jl: np.int64) -> None:
             else:  # pragma: no cover - probability zero
                 dot = math.sqrt(q1 * q1 + q2 * q2)
                 cross = 0.0
-            cache[lev, 0] = nm
-            cache[lev, 1] = dot
-            cache[lev, 2] = cross
+            p = nm
+            q1 = dot
+            q2 = cross
+        cache[lev, 0] = p
+        cache[lev, 1] = q1
+        cache[lev, 2] = q2
 
 
-@njit(cache=True)
-def _refine_ou(land: LandscapeState, start: int, jl: np.int64) -> None:
-    """Descend the cached (X_l, X_r) cell from level ``start`` to the depth for dyadic index ``jl``."""
-    cache = land.cache
-    depth = land.li[LI_DEPTH]
-    key = land.seed[1]
-    mc = land.mc
-    sdl = land.sdl
+@kernel(inline=True)
+def _refine_ou(cache: np.ndarray, keys: np.ndarray, mc: np.ndarray, sdl: np.ndarray, depth: int, start: int,
+               jl: np.int64) -> None:
+    """Descend one slot's cached (X_l, X_r) cell from level ``start`` to the depth for dyadic index ``jl``."""
     xl = cache[start, 0]
     xr = cache[start, 1]
     for lev in range(start + 1, depth + 1):
         parent = jl >> np.int64(depth - lev + 1)
         right = (jl >> np.int64(depth - lev)) & np.int64(1)
-        xm = mc[lev] * (xl + xr) + sdl[lev] * key_normal(key, lev, parent)
+        xm = mc[lev] * (xl + xr) + sdl[lev] * _pre_normal(_cell_key(keys[lev], parent))
         xl = xm if right == 1 else xl  # selects, not branches: the bit is random
         xr = xr if right == 1 else xm
         cache[lev, 0] = xl
         cache[lev, 1] = xr
 
 
-@njit(cache=True)
-def evaluate(land: LandscapeState, phi: float) -> float:
-    """tau_s(phi) (N m); NaN if ``phi`` is outside the stored window."""
+@kernel()
+def evaluate_slot(land: LandscapeState, phi: float, slot: int) -> float:
+    """tau_s(phi) (N m) using descent path ``slot`` (0 or 1); NaN if ``phi`` is outside the stored window.
+
+    The value does not depend on the slot; a slot only keeps the path of its
+    own previous query, so interleaved query sequences (steps and output
+    samples) each stay cheap.
+    """
     li = land.li
     law = li[LI_LAW]
     if law == NONE:
@@ -490,11 +541,13 @@ def evaluate(land: LandscapeState, phi: float) -> float:
     if jl >= top:
         jl = top - 1
         rem = 1.0
-    cache = land.cache
+    cache = land.cache[slot]
+    keys = land.keys[slot]
+    ci = LI_CI + _SLOT_STRIDE * slot
     start = 0
-    if i == li[LI_CI]:
+    if i == li[ci]:
         # levels shared with the cached path: depth minus the bit length of the difference
-        diff = jl ^ li[LI_CJ]
+        diff = jl ^ li[ci + 1]
         start = depth - math.frexp(float(diff))[1] if diff > 0 else depth
     else:
         base = land.base
@@ -512,13 +565,16 @@ def evaluate(land: LandscapeState, phi: float) -> float:
             cache[0, 0] = base[0, i % cap]
             cache[0, 1] = base[1, i % cap]
             cache[0, 2] = base[2, i % cap]
-        land.seed[1] = hash_key(land.seed[0], 0, i)
+        key = hash_key(land.seed[0], 0, i)
+        land.seed[1 + slot] = key
+        for lev in range(1, depth + 1):
+            keys[lev] = _level_key(key, lev)
     if law == OU:
-        _refine_ou(land, start, jl)
+        _refine_ou(cache, keys, land.mc, land.sdl, depth, start, jl)
     else:
-        _refine_gamma(land, start, jl)
-    li[LI_CI] = i
-    li[LI_CJ] = jl
+        _refine_gamma(cache, keys, land.mc, land.sdl, lf, li[LI_NCOMP], depth, start, jl)
+    li[ci] = i
+    li[ci + 1] = jl
     if law == OU:
         xl = cache[depth, 0]
         return float(xl + rem * (cache[depth, 1] - xl))
@@ -528,7 +584,13 @@ def evaluate(land: LandscapeState, phi: float) -> float:
     return float(lf[LF_SCALE] * (x1 * x1 + x2 * x2 - lf[LF_OFFSET]))
 
 
-@njit(cache=True)
+@kernel()
+def evaluate(land: LandscapeState, phi: float) -> float:
+    """tau_s(phi) (N m); NaN if ``phi`` is outside the stored window (descent path 0)."""
+    return evaluate_slot(land, phi, 0)
+
+
+@kernel()
 def keep_from(land: LandscapeState, phi: float) -> None:
     """Declare that no query will go below ``phi`` (rad) until the next call (protects its base cell)."""
     if land.li[LI_LAW] != NONE:
@@ -550,12 +612,12 @@ def grow_ring(land: LandscapeState) -> LandscapeState:
     return land._replace(base=base)
 
 
-@njit(cache=True)
+@kernel()
 def eval_many(land: LandscapeState, phi: np.ndarray, out: np.ndarray) -> bool:
     """Evaluate tau_s at each ``phi[k]`` in order into ``out``; False if one is out of window."""
     ok = True
     for k in range(phi.size):
-        out[k] = evaluate(land, phi[k])
+        out[k] = evaluate_slot(land, phi[k], 0)
         if math.isnan(out[k]):
             ok = False
     return ok
