@@ -1,18 +1,25 @@
 """Analysis speed and memory: bags of 1 kHz encoder data of growing length, analysed by ``analyze_bag``.
 
-For each duration the ``paper`` scene is simulated into an MCAP bag (the
-default recording of ``shear-cell simulate``; not timed), then analysed in a
+For each duration the ``paper`` scene is simulated into an MCAP bag (every
+topic recorded, ``offline.RECORD_ALL``: the analysis reads the encoder topic
+out of the others, as from a graph bag; not timed), then analysed in a
 fresh process (so that its peak RSS is its own): CPU seconds of the whole
 ``analyze_bag`` (bag decoding, torque estimator, grid, events, every stage
 and its uncertainties) without the likelihood's bootstrap bias correction,
-samples per CPU second, and the peak resident memory. The bias correction
+samples per CPU second, and the peak resident memory. Memory is compared
+between the two longest bags (both long enough for every block-bootstrap
+uncertainty to run, so that they do the same work; a record too short for
+them skips the bootstrap replicates and uses less). The bias correction
 (one more simulation and analysis of the record's length) is timed
-separately on the longest bag. Target (issue 11, item 6): a 1 h, 1 kHz bag
-in <= 30 s of compute, memory flat in bag length.
+separately, on a bag of the ``recovery`` scene (on ``paper`` its fit does
+not reach omega0 and the correction is refused before simulating: nothing
+to time). Target (issue 11, item 6): a 1 h, 1 kHz bag in <= 30 s of
+compute, memory flat in bag length.
 
 Usage::
 
-    nice -n 10 python bench/bench_analysis.py [--durations 900 1800 3600] [--scene paper] [--smoke] [--report DIR]
+    nice -n 10 python bench/bench_analysis.py [--durations 900 3600 14400] [--scene paper]
+        [--correction-scene recovery] [--correction-duration 3600] [--smoke] [--report DIR]
 """
 from __future__ import annotations
 
@@ -31,7 +38,8 @@ BENCH_PROTOCOL = 1
 
 
 def _analyse(path: str, correction: bool, queue: Any) -> None:
-    """Child process: analyse ``path``, put (CPU s, wall s, peak RSS MB, samples, events, notes)."""
+    """Child process: analyse ``path``, put (CPU s, wall s, peak RSS MB, samples, events, angle span rad,
+    whether the bias correction ran, whether the block plan resolved)."""
     from shear_cell.analysis.options import AnalysisOptions
     from shear_cell.analysis.pipeline import analyze_bag
     from shear_cell.offline import simulate_encoder
@@ -41,7 +49,8 @@ def _analyse(path: str, correction: bool, queue: Any) -> None:
     res = analyze_bag(path, options=opts, simulate=simulate_encoder)
     cpu, wall = time.process_time() - c0, time.perf_counter() - w0
     rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
-    queue.put((cpu, wall, rss, res.n_samples, len(res.events), res.record.angle_span))
+    queue.put((cpu, wall, rss, res.n_samples, len(res.events), res.record.angle_span,
+               res.bias_correction is not None, res.plan.resolved))
 
 
 def _baseline(queue: Any) -> None:
@@ -65,14 +74,17 @@ def _in_child(target: Any, *args: Any) -> Any:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     benchlib.add_report_args(ap)
-    ap.add_argument("--durations", type=float, nargs="+", default=[900.0, 1800.0, 3600.0],
-                    help="simulated seconds of the bags (1 kHz encoder)")
+    ap.add_argument("--durations", type=float, nargs="+", default=[900.0, 3600.0, 14400.0],
+                    help="simulated seconds of the bags (1 kHz encoder); memory is compared between the two longest")
     ap.add_argument("--scene", default="paper")
     ap.add_argument("--no-correction", action="store_true", help="skip timing the bootstrap bias correction")
+    ap.add_argument("--correction-scene", default="recovery",
+                    help="scene of the bag the bias correction is timed on (it needs slips past omega0)")
+    ap.add_argument("--correction-duration", type=float, default=3600.0, help="simulated seconds of that bag")
     ap.add_argument("--out", type=Path, default=Path("bench/out"))
     args = ap.parse_args(argv)
     if args.smoke:
-        args.durations = [20.0, 40.0]
+        args.durations, args.correction_duration = [20.0, 40.0], 60.0
     from shear_cell.offline import simulate_to_bag
     from shear_cell.scenes import load_scene
 
@@ -86,41 +98,58 @@ def main(argv: list[str] | None = None) -> int:
             simulate_to_bag(scene, 1, d, bag, progress=False)
             sim = time.perf_counter() - t0
             size = sum(f.stat().st_size for f in bag.iterdir()) / 1e6
-            cpu, wall, rss, n, events, span = _in_child(_analyse, str(bag), False)
+            cpu, wall, rss, n, events, span, _, resolved = _in_child(_analyse, str(bag), False)
             rows.append({"duration_s": d, "samples": n, "events": events, "angle_rad": span, "bag_MB": size,
                          "simulate_s": sim, "cpu_s": cpu, "wall_s": wall, "samples_per_cpu_s": n / cpu,
-                         "peak_rss_MB": rss, "rss_over_imports_MB": rss - base_rss})
+                         "peak_rss_MB": rss, "rss_over_imports_MB": rss - base_rss, "blocks_resolved": resolved})
             print(f"{d:7.0f} s: {n} samples, {events} events, {span:.1f} rad; analysis {cpu:.1f} s CPU "
-                  f"({n / cpu:.3g} samples/s), peak RSS {rss:.0f} MB ({rss - base_rss:.0f} over the imports)",
-                  flush=True)
+                  f"({n / cpu:.3g} samples/s), peak RSS {rss:.0f} MB ({rss - base_rss:.0f} over the imports), "
+                  f"block bootstrap {'ran' if resolved else 'skipped (short record)'}", flush=True)
+            bag_files = list(bag.iterdir())
+            for f in bag_files:       # the bags of long runs are large: keep only what the next step needs
+                f.unlink()
         corr = None
         if not args.no_correction:
-            cpu, wall, rss, n, events, span = _in_child(_analyse, str(Path(tmp) / f"bag_{args.durations[-1]:g}"),
-                                                        True)
-            corr = {"duration_s": args.durations[-1], "cpu_s": cpu, "wall_s": wall, "peak_rss_MB": rss}
-            print(f"with the bootstrap bias correction: {cpu:.1f} s CPU", flush=True)
+            cbag = Path(tmp) / "correction_bag"
+            simulate_to_bag(load_scene(args.correction_scene, ["integrator.dt=0.001"]), 1,
+                            args.correction_duration, cbag, progress=False)
+            off = _in_child(_analyse, str(cbag), False)
+            on = _in_child(_analyse, str(cbag), True)
+            corr = {"scene": args.correction_scene, "duration_s": args.correction_duration, "samples": on[3],
+                    "cpu_without_s": off[0], "cpu_with_s": on[0], "correction_cpu_s": on[0] - off[0],
+                    "ran": on[6], "peak_rss_MB": on[2]}
+            print(f"bias correction on {args.correction_scene} {args.correction_duration:g} s: analysis "
+                  f"{off[0]:.1f} s CPU without, {on[0]:.1f} s with ({'ran' if on[6] else 'did not run'})", flush=True)
     args.out.mkdir(parents=True, exist_ok=True)
     (args.out / "bench_analysis.json").write_text(json.dumps({"scene": args.scene, "rows": rows,
                                                                "bootstrap_correction": corr,
                                                                "imports_rss_MB": base_rss}, indent=1) + "\n")
     table = benchlib.md_table(
         ["simulated s", "samples", "plate travel (rad)", "slip events", "bag MB", "analysis CPU s", "samples / CPU s",
-         "peak RSS MB", "RSS over imports MB"],
+         "peak RSS MB", "RSS over imports MB", "block bootstrap"],
         [[r["duration_s"], r["samples"], r["angle_rad"], r["events"], r["bag_MB"], r["cpu_s"],
-          r["samples_per_cpu_s"], r["peak_rss_MB"], r["rss_over_imports_MB"]] for r in rows])
-    last = rows[-1]
-    hour = abs(last["duration_s"] - 3600.0) < 1
-    growth = last["rss_over_imports_MB"] - rows[0]["rss_over_imports_MB"]
-    met = (last["cpu_s"] <= 30.0 and growth < 0.2 * max(rows[0]["rss_over_imports_MB"], 1.0)) if hour else None
+          r["samples_per_cpu_s"], r["peak_rss_MB"], r["rss_over_imports_MB"],
+          "ran" if r["blocks_resolved"] else "short record"] for r in rows])
+    hours = [r for r in rows if abs(r["duration_s"] - 3600.0) < 1]
+    hour = hours[0] if hours else None
+    a, b = (rows[-2], rows[-1]) if len(rows) >= 2 else (rows[-1], rows[-1])
+    growth = b["rss_over_imports_MB"] - a["rss_over_imports_MB"]
+    flat = growth < 0.2 * max(a["rss_over_imports_MB"], 1.0) and a["blocks_resolved"] and b["blocks_resolved"]
+    met = (hour["cpu_s"] <= 30.0 and flat) if hour is not None and len(rows) >= 2 else None
     corr_text = (f" The bootstrap bias correction of the likelihood (one more simulation and analysis of the same "
-                 f"length) costs {corr['cpu_s']:.0f} s CPU on the {corr['duration_s']:g} s bag in all."
-                 if corr else "")
-    body = (f"`analyze_bag` on MCAP bags of the `{args.scene}` scene (1 kHz encoder, the default recording), "
+                 f"length) is timed on a {corr['duration_s']:g} s bag of `{corr['scene']}` ({corr['samples']} "
+                 f"samples): the analysis takes {corr['cpu_without_s']:.1f} s CPU without it and "
+                 f"{corr['cpu_with_s']:.1f} s with it ({'ran' if corr['ran'] else 'did not run'}), i.e. the "
+                 f"correction costs {corr['correction_cpu_s']:.1f} s." if corr else "")
+    body = (f"`analyze_bag` on MCAP bags of the `{args.scene}` scene (1 kHz encoder among every recorded topic), "
             f"each in a fresh process, without the likelihood's bootstrap bias correction; CPU seconds "
             f"(`time.process_time`) and peak resident memory (`ru_maxrss`; the imports alone take "
-            f"{base_rss:.0f} MB).{corr_text}\n\n{table}\n")
-    measured = (f"{last['cpu_s']:.1f} s CPU for {last['duration_s']:g} s ({last['samples_per_cpu_s']:.3g} samples/s); "
-                f"RSS over the imports {rows[0]['rss_over_imports_MB']:.0f} -> {last['rss_over_imports_MB']:.0f} MB")
+            f"{base_rss:.0f} MB). Memory compared between the two longest bags (both with the block bootstrap "
+            f"running): {'flat' if flat else 'NOT flat'} ({growth:+.0f} MB).{corr_text}\n\n{table}\n")
+    ref = hour or b
+    measured = (f"{ref['cpu_s']:.1f} s CPU for {ref['duration_s']:g} s ({ref['samples_per_cpu_s']:.3g} samples/s); "
+                f"peak RSS over the imports {a['rss_over_imports_MB']:.0f} MB at {a['duration_s']:g} s, "
+                f"{b['rss_over_imports_MB']:.0f} MB at {b['duration_s']:g} s")
     targets = [benchlib.Target(11, 6, "analysis of a 1 h, 1 kHz bag", "<= 30 s of compute, memory flat in bag length",
                                measured, met, "bootstrap bias correction timed separately")]
     benchlib.write_section(args.report, __file__, "Analysis speed and memory (bench_analysis)", body, targets=targets)

@@ -80,16 +80,58 @@ def _one(job: tuple[str, int, float]) -> tuple[str, float, Trial | str, float]:
     return case, record, trial, time.perf_counter() - t0
 
 
-def run(jobs: list[tuple[str, int, float]], n_proc: int
+def _dump(case: str, seed: int, record: float, trial: Trial | str, dt: float) -> str:
+    if isinstance(trial, str):
+        body: Any = trial
+    else:
+        body = {"truth": trial.truth, "estimates": {k: [e.value, e.err, list(e.ci), e.validity.code]
+                                                    for k, e in trial.estimates.items()}}
+    return json.dumps({"case": case, "seed": seed, "record": record, "dt": dt, "trial": body}) + "\n"
+
+
+def _load(line: str) -> tuple[tuple[str, int, float], tuple[str, float, Trial | str, float]]:
+    d = json.loads(line)
+    body = d["trial"]
+    trial: Trial | str = body
+    if isinstance(body, dict):
+        est = {k: (Estimate.make(v, e, (c[0], c[1]), "block_bootstrap") if code is None else
+                   Estimate.unresolved(code, "")) for k, (v, e, c, code) in body["estimates"].items()}
+        trial = Trial(est, body["truth"])
+    return (d["case"], d["seed"], d["record"]), (d["case"], d["record"], trial, d["dt"])
+
+
+def run(jobs: list[tuple[str, int, float]], n_proc: int, cache: Path | None = None
         ) -> dict[tuple[str, float], tuple[list[Trial], float, list[str]]]:
     """Run every (case, seed, record) job on ``n_proc`` processes: per (case, record) the trials, the CPU
-    seconds and the crashes."""
+    seconds and the crashes. With ``cache`` (a JSON-lines file) each finished trial is appended and the
+    trials already there are not run again (an interrupted run resumes)."""
     out: dict[tuple[str, float], tuple[list[Trial], float, list[str]]] = {}
-    if n_proc > 1:
-        with ProcessPoolExecutor(n_proc) as ex:
-            results = list(ex.map(_one, jobs))
-    else:
-        results = [_one(j) for j in jobs]
+    done: dict[tuple[str, int, float], tuple[str, float, Trial | str, float]] = {}
+    if cache is not None and cache.is_file():
+        for line in cache.read_text().splitlines():
+            key, val = _load(line)
+            done[key] = val
+    todo = [j for j in jobs if j not in done]
+    results = [done[j] for j in jobs if j in done]
+    fh = cache.open("a") if cache is not None else None
+    try:
+        if n_proc > 1:
+            with ProcessPoolExecutor(n_proc) as ex:
+                for job, res in zip(todo, ex.map(_one, todo), strict=True):
+                    results.append(res)
+                    if fh is not None:
+                        fh.write(_dump(job[0], job[1], job[2], res[2], res[3]))
+                        fh.flush()
+        else:
+            for job in todo:
+                res = _one(job)
+                results.append(res)
+                if fh is not None:
+                    fh.write(_dump(job[0], job[1], job[2], res[2], res[3]))
+                    fh.flush()
+    finally:
+        if fh is not None:
+            fh.close()
     for case, record, trial, dt in results:
         trials, t, crashed = out.get((case, record), ([], 0.0, []))
         if isinstance(trial, str):
@@ -148,6 +190,8 @@ def main(argv: list[str] | None = None) -> int:
                          "2000 s = 10 rad = 20 correlation angles at a = 2)")
     ap.add_argument("--jobs", type=int, default=2, help="processes (at most 2 on a shared 2-core machine)")
     ap.add_argument("--out", type=Path, default=Path("bench/out"))
+    ap.add_argument("--fresh", action="store_true",
+                    help="ignore the trials cached in OUT/bench_calibration_trials.jsonl (after a code change)")
     args = ap.parse_args(argv)
     if args.smoke:
         args.seeds, args.likelihood_seeds, args.lengths, args.recovery_seeds = 3, 2, [30.0, 60.0], 1
@@ -158,7 +202,11 @@ def main(argv: list[str] | None = None) -> int:
         n = {"recovery": args.recovery_seeds, "likelihood": args.likelihood_seeds}.get(case, args.seeds)
         jobs += [(case, s, float(ln)) for ln in lens for s in range(1, n + 1)]
     t0 = time.perf_counter()
-    results = run(jobs, max(1, min(args.jobs, 2)))
+    args.out.mkdir(parents=True, exist_ok=True)
+    cache = None if args.smoke else args.out / "bench_calibration_trials.jsonl"
+    if cache is not None and args.fresh and cache.exists():
+        cache.unlink()
+    results = run(jobs, max(1, min(args.jobs, 2)), cache)
     wall = time.perf_counter() - t0
     rows: list[dict[str, Any]] = []
     crashes: list[str] = []

@@ -37,6 +37,7 @@ import math
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -79,24 +80,24 @@ def fit_bag(scene, seed: int, duration: float, workdir: Path, options: AnalysisO
             in_memory: bool = False) -> dict[str, dict]:
     """Simulate through the encoder into a bag (or in memory) and analyse it."""
     if in_memory:
-        res = analyze_in_memory(scene, seed, duration, options).to_flat()
+        out = analyze_in_memory(scene, seed, duration, options)
     else:
         path = workdir / f"bag_{seed}"
         simulate_to_bag(scene, seed, duration, path, progress=False)
-        res = analyze_bag(path, options=options, simulate=simulate_encoder).to_flat()
-    # the raw fits (reported or not: this bench measures the estimators themselves)
-    lik = {k: res[f"friction.likelihood.uncorrected.{k}"] for k in KEYS}
-    if res["friction.likelihood.bias_correction"] == "bootstrap":
-        for k in KEYS:
-            b, t = res[f"friction.likelihood.bootstrap.{k}"], res[f"friction.likelihood.bootstrap_truth.{k}"]
-            lik[k] = lik[k] - (b - t) if k == "tau0" else lik[k] * t / b
+        out = analyze_bag(path, options=options, simulate=simulate_encoder)
+    res = out.to_flat()
+    # the raw fits, reported or not (this bench measures the estimators themselves; results.json shows a value
+    # only where it is resolved)
+    fit, bc, fb, sp = out.likelihood, out.bias_correction, out.friction_binned, out.spectrum
+    nan = math.nan
+    lik: dict[str, Any] = {k: getattr(fit, k) if fit else nan for k in KEYS}
     lik["errors"] = {k: res[f"friction.{k}_err"] for k in ("tau0", "gamma", "omega0")}
     lik["errors"].update(D=res["stochastic_torque.likelihood.D_err"], a=res["stochastic_torque.likelihood.a_err"])
-    lik["L"] = res["friction.likelihood.angle_span"]
-    unc = {k: res[f"friction.likelihood.uncorrected.{k}"] for k in KEYS}
+    lik["L"] = fit.angle_span if fit else nan
+    unc: dict[str, Any] = {k: (bc.fitted[k] if bc else lik[k]) for k in KEYS}
     unc["L"] = lik["L"]
-    binned = {k: res[f"friction.binned.{k}"] for k in ("tau0", "gamma", "omega0")}
-    binned.update(D=res["stochastic_torque.D"], a=res["stochastic_torque.a"], L=lik["L"])
+    binned: dict[str, Any] = {k: getattr(fb, k) if fb else nan for k in ("tau0", "gamma", "omega0")}
+    binned.update(D=sp.D if sp else nan, a=sp.a if sp else nan, L=lik["L"])
     return {"bag_likelihood": lik, "bag_likelihood_uncorrected": unc, "bag_binned_spectrum": binned}
 
 

@@ -11,7 +11,17 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from shear_cell.analysis.bootstrap import CORRECTED, BootstrapCorrector, bootstrap_seed, correct, fitted_scene
+from shear_cell.analysis.bootstrap import (
+    CORRECTED,
+    BootstrapCorrector,
+    CorrectionRefusedError,
+    FitRanges,
+    GridFit,
+    bootstrap_seed,
+    correct,
+    correction_sd,
+    fitted_scene,
+)
 from shear_cell.analysis.friction_fit import LikelihoodFit
 from shear_cell.errors import AnalysisError, ParameterError
 from shear_cell.offline import simulate_encoder
@@ -91,7 +101,8 @@ def test_corrector_simulates_the_fitted_scene_and_fits_its_ground_truth() -> Non
         t, th, ph = (np.concatenate(c) for c in zip(*chunks, strict=True))
         seen.update(t=t, phi=ph, theta=th)
         span = ph[-1] - ph[0]
-        return replace(_fit({k: v * 1.1 for k, v in hat.items()}), angle_span=span)
+        return GridFit(replace(_fit({k: v * 1.1 for k, v in hat.items()}), angle_span=span), np.empty(0),
+                       np.empty(0), 0.0)
 
     fit = replace(_fit(hat), step=2e-4, velocity_threshold=3.3e-3)
     bc = corr(fit, 200.0, analyse)
@@ -109,6 +120,8 @@ def test_corrector_simulates_the_fitted_scene_and_fits_its_ground_truth() -> Non
     assert abs(bc.bootstrap_truth["tau0"] - 0.2) < 3 * np.sqrt(2 * 4e-4 / (4.0 * span))
     assert bc.bias["gamma"] == pytest.approx(0.55 / bc.bootstrap_truth["gamma"] - 1)
     assert bc.corrected["gamma"] == pytest.approx(0.5 * bc.bootstrap_truth["gamma"] / 0.55)
+    # no grid data from the (stand-in) analysis: the correction's own error is unknown, and so is the total
+    assert all(np.isnan(v) for v in bc.correction_sd.values()) and np.isnan(bc.errors["gamma"])
     with pytest.raises(ParameterError, match="bootstrap_factor"):
         BootstrapCorrector(scene, 1, factor=0.5, simulate=simulate_encoder)
 
@@ -135,7 +148,8 @@ def test_iterated_correction_re_evaluates_the_bias_at_the_corrected_values() -> 
 
     def paired(values, fit_, duration, analyse):        # stands in for simulate + the two fits
         simulated.append(dict(values))
-        return {**values, "gamma": values["gamma"] * (1 + values["gamma"] - 0.4)}, dict(values)
+        return ({**values, "gamma": values["gamma"] * (1 + values["gamma"] - 0.4)}, dict(values),
+                dict.fromkeys(values, 0.01))
 
     corr.paired_fits = paired
     bc = corr(_fit(hat), 100.0, analyse=None)
@@ -143,5 +157,89 @@ def test_iterated_correction_re_evaluates_the_bias_at_the_corrected_values() -> 
     assert simulated[1]["gamma"] == pytest.approx(0.5 / 1.1)
     assert bc.corrected["gamma"] == pytest.approx(0.5 / (1 + 0.5 / 1.1 - 0.4))
     assert bc.corrected["D"] == pytest.approx(4e-4)
+    # the errors: the data fit's (1 % here) rescaled, and the correction's own (1 % of the log) in quadrature
+    c = bc.corrected["gamma"]
+    assert bc.errors["gamma"] == pytest.approx(np.hypot(0.005 * c / 0.5, 0.01 * c))
+    assert bc.errors["tau0"] == pytest.approx(np.hypot(0.002, 0.01))
     with pytest.raises(ParameterError, match="bootstrap_iterations"):
         BootstrapCorrector(scene, 1, iterations=0, simulate=simulate_encoder)
+
+
+def test_correction_error_vanishes_for_identical_fits_and_grows_with_the_estimator_noise() -> None:
+    """The paired difference of two fits of the same record: near zero when the two see (almost) the same data;
+    with extra estimator noise on one of them, a clearly positive spread (the correction's own error)."""
+    from shear_cell.analysis.calibration import ou_series
+    from shear_cell.analysis.friction_fit import fit_friction_likelihood, log_friction
+
+    rng = np.random.default_rng(5)
+    n, h = 20_000, 2e-3
+    cycle = np.concatenate([np.sin(np.linspace(0, np.pi, 40)) * 0.035, np.zeros(5)])
+    v = np.resize(cycle, n)
+    tau = log_friction(v, 0.2, 0.5, 0.01) + ou_series(n, h, 2.0, 2e-4, rng)
+    noisy = tau + 5e-4 * rng.standard_normal(n)
+    kw = {"step": h, "inertia": 0.0, "velocity_threshold": 1e-3, "errors": False}
+    exact = GridFit(fit_friction_likelihood(tau, v, noise=False, **kw), tau, v, 0.0)
+    tiny = tau + 1e-5 * rng.standard_normal(n)     # (a noise of exactly 0 is the noise fit's bound)
+    same = correction_sd(GridFit(fit_friction_likelihood(tiny, v, **kw), tiny, v, 0.0), exact, inertia=0.0)
+    other = correction_sd(GridFit(fit_friction_likelihood(noisy, v, **kw), noisy, v, 0.0), exact, inertia=0.0)
+    for k in CORRECTED:
+        assert other[k] > 0 and np.isfinite(other[k]), k
+        assert same[k] < 0.2 * other[k], (k, same[k], other[k])
+
+
+def _record(n: int = 20_000, h: float = 2e-3) -> tuple[np.ndarray, np.ndarray]:
+    """A stick-slip-like grid record of the recovery scene's law: velocity cycles up to 0.035 rad/s."""
+    from shear_cell.analysis.calibration import ou_series
+    from shear_cell.analysis.friction_fit import log_friction
+
+    rng = np.random.default_rng(3)
+    cycle = np.concatenate([np.sin(np.linspace(0, np.pi, 40)) * 0.035, np.zeros(5)])
+    v = np.resize(cycle, n)
+    return log_friction(v, 0.2, 0.5, 0.01) + ou_series(n, h, 2.0, 4e-4, rng), v
+
+
+def test_an_absurd_fit_is_refused_before_anything_is_simulated() -> None:
+    """omega0 ~ 1e9 rad/s with an estimator noise of 1e-45 N m (seen on a short record): the corrector names
+    the parameter out of the record's physical range and never starts the simulation (which, at such values,
+    would describe no measured apparatus and need not even finish)."""
+    tau, v = _record()
+    ranges = FitRanges.of_record(tau, v, step=2e-3, angle_span=40.0)
+    assert ranges.violations(TRUE) == {}                       # the scene's own values are physical
+    calls: list[object] = []
+
+    def simulate(scene, seed, duration):
+        calls.append(scene)
+        raise AssertionError("simulated an absurd scene")
+
+    corr = BootstrapCorrector(load_scene("recovery"), 11, simulate=simulate)
+    absurd = replace(_fit({**TRUE, "omega0": 1.5e9}), noise_std=2.4e-45)
+    with pytest.raises(CorrectionRefusedError, match="omega0") as info:
+        corr(absurd, 2000.0, analyse=None, ranges=ranges)
+    assert set(info.value.violations) == {"omega0"} and calls == []
+    # each range, one parameter at a time (v_max 0.035 rad/s, 40 rad, grid step 2e-3 rad, torque std ~0.02 N m)
+    for k, bad in (("tau0", 50.0), ("gamma", -0.03), ("gamma", 200.0), ("omega0", 0.5), ("a", 0.01), ("a", 1e4),
+                   ("D", 10.0), ("D", math.nan)):
+        assert set(ranges.violations({**TRUE, k: bad})) == {k}, (k, bad)
+    # a negative tau0 also leaves tau_d's weakening depth above it
+    assert set(ranges.violations({**TRUE, "tau0": -0.1})) == {"tau0", "gamma"}
+    # the range check also guards an iteration's corrected values, and a record of no duration
+    with pytest.raises(AnalysisError, match="duration"):
+        corr(_fit(TRUE), 0.0, analyse=None, ranges=ranges)
+
+
+def test_the_friction_stage_reports_an_out_of_range_fit_at_bound_with_its_raw_value() -> None:
+    """The same ranges gate the reported estimates: the absurd omega0 is not resolved (``at_bound``), its
+    number is in ``validity.X.raw_value`` (machine-readable, not only in the reason), the others stay."""
+    from shear_cell.analysis.stages.friction import _gate_likelihood
+    from shear_cell.analysis.uncertainty import plan_blocks
+
+    tau, v = _record()
+    ranges = FitRanges.of_record(tau, v, step=2e-3, angle_span=40.0)
+    plan = plan_blocks(0.0, 40.0, 0.5, seed=1)
+    fit = replace(_fit({**TRUE, "omega0": 1.5e9}), err_method="sandwich", angle_span=40.0)
+    fr, land = _gate_likelihood(fit, plan, float(v.max()), "ou", "log", ranges)
+    flat = fr["omega0"].flat("friction.omega0")
+    assert flat["validity.friction.omega0"]["code"] == "at_bound"
+    assert flat["validity.friction.omega0"]["raw_value"] == 1.5e9 and math.isnan(flat["friction.omega0"])
+    assert fr["tau0"].resolved and fr["gamma"].resolved and land["D"].resolved
+    assert fr["tau0"].flat("friction.tau0")["validity.friction.tau0"]["raw_value"] is None

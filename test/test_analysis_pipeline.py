@@ -267,9 +267,10 @@ def test_wrong_message_type_and_duplicated_messages_are_clear_errors(lab_bags) -
                                                              rate=RATE))   # the estimator names the stamps
 
 
-def test_likelihood_is_not_promoted_for_a_landscape_it_does_not_model() -> None:
+def test_likelihood_is_not_promoted_for_a_landscape_it_does_not_model(tmp_path) -> None:
     """A record whose scene has the gamma landscape law: the OU likelihood's fit is not reported as friction.*
-    (wrong_landscape, with the raw values in the reason), the binned fit keeps its own validity."""
+    (wrong_landscape), its raw values are in their own machine-readable field ``validity.X.raw_value``, the
+    binned fit keeps its own validity."""
     from shear_cell.analysis.pipeline import analyze_chunks
 
     t, theta_d, phi, _, _ = _synthetic(seed=4, n_ev=40)
@@ -281,6 +282,14 @@ def test_likelihood_is_not_promoted_for_a_landscape_it_does_not_model() -> None:
         v = flat[f"validity.{k}"]
         assert v["code"] == "wrong_landscape" and "'gamma'" in v["reason"], (k, v)
         assert np.isnan(flat[k])
-    assert res.likelihood is not None
-    assert f"gamma {res.likelihood.gamma:.4g}" in flat["validity.friction.gamma"]["reason"]
+    lik = res.likelihood
+    assert lik is not None
+    for k, raw in (("friction.tau0", lik.tau0), ("friction.gamma", lik.gamma), ("friction.omega0", lik.omega0),
+                   ("stochastic_torque.likelihood.D", lik.D), ("stochastic_torque.likelihood.a", lik.a)):
+        assert flat[f"validity.{k}"]["raw_value"] == raw, k
     assert flat["validity.friction.binned.gamma"]["code"] != "wrong_landscape"
+    # a resolved estimate has no raw value (its value is the result); results.json carries the field as a number
+    resolved = [k for k, v in flat.items() if k.startswith("validity.") and isinstance(v, dict) and v["resolved"]]
+    assert resolved and all(flat[k]["raw_value"] is None for k in resolved)
+    doc = json.loads(write_results_json(res, tmp_path / "results.json").read_text())
+    assert doc["validity.friction.gamma"]["raw_value"] == pytest.approx(lik.gamma)

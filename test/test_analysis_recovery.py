@@ -154,19 +154,21 @@ def test_friction_law_and_landscape_from_data_with_landscape(rough) -> None:
 def test_bootstrap_removes_the_estimator_bias(bags, rough) -> None:
     """Without the correction the time smoothing of the estimator biases D low (~ -9 %, bench); the paired
     bootstrap (encoder fit vs ground-truth fit of one record simulated at the fit) finds that bias and
-    removes it. Independent check: the scene's D, which the correction never sees."""
+    removes it. Independent check: the scene's D, which the correction never sees. Every tolerance is the
+    statistic's own reported error (no number tuned to one realization)."""
     flat = rough.to_flat()
-    raw = flat["friction.likelihood.uncorrected.D"]
-    corrected = rough.likelihood.D
-    assert raw < 0.95 * D                                              # the bias is there
-    assert abs(corrected - D) < abs(raw - D)                           # and smaller (~halved at 7 rad)
-    # the bootstrap's own fits: its encoder fit is biased like the data's, its ground-truth fit is not
-    boot, truth = flat["friction.likelihood.bootstrap.D"], flat["friction.likelihood.bootstrap_truth.D"]
-    assert boot / truth < 0.97
+    bc = rough.bias_correction
+    raw, corrected = bc.fitted["D"], rough.likelihood.D
+    # the bootstrap's own fits of one record: its encoder fit is biased low against its ground-truth fit, by
+    # more than 2 of the paired difference's own standard deviations (of ln D)
+    assert math.log(bc.bootstrap["D"] / bc.bootstrap_truth["D"]) < -2 * bc.correction_sd["D"]
+    # the corrected D covers the truth within 3 of its reported errors (data fit and correction combined) ...
+    err = rough.likelihood.errors["D"]
+    assert abs(corrected - D) < 3 * err, (corrected, err)
     assert flat["friction.likelihood.bootstrap.seed"] not in (None, flat["scene.seed"])
-    off = analyze_bag(bags["rough"], options=AnalysisOptions(friction_bias_correction="none")).to_flat()
-    assert off["friction.likelihood.bias_correction"] == "none"
-    assert off["friction.likelihood.uncorrected.D"] == raw
+    off = analyze_bag(bags["rough"], options=AnalysisOptions(friction_bias_correction="none"))
+    assert off.to_flat()["friction.likelihood.bias_correction"] == "none"
+    assert raw == off.likelihood.D
 
 
 def test_all_five_parameters_on_a_record_of_many_correlation_angles(bags) -> None:

@@ -16,6 +16,8 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from shear_cell.analysis.options import AnalysisOptions
+from shear_cell.errors import BagError
 from shear_cell.offline import simulate_encoder, simulate_to_bag
 from shear_cell.recording import messages, topics
 from shear_cell.recording.writer import BagWriter
@@ -26,6 +28,11 @@ ROOT = Path(__file__).resolve().parents[1]
 FAST = ("output.rate=200", "encoder.rate=200")
 # the analysis options these runs need (200 Hz: an 11-sample window; no bootstrap simulation)
 QUICK = ("--set", "window=11", "--set", "friction_bias_correction=none")
+
+
+def _quick_options() -> AnalysisOptions:
+    """QUICK as library options."""
+    return AnalysisOptions(window=11, friction_bias_correction="none")
 
 
 def _analyze(*args: str | Path) -> subprocess.CompletedProcess[str]:
@@ -158,3 +165,58 @@ def test_progress_lines_when_stderr_is_not_a_terminal(bag: Path, tmp_path: Path)
     assert len(lines) > done[0] + 1, lines
     quiet = _analyze(bag, "--out", tmp_path / "out2", *QUICK, "--no-report", "--no-progress")
     assert quiet.returncode == 0 and not quiet.stderr.strip(), quiet.stderr
+
+
+def test_bag_of_a_namespaced_cell_is_analysed_with_no_flags(tmp_path: Path) -> None:
+    """A cell recorded under /cell2 (``bringup --namespace cell2``, or ``ros2 bag record`` of that cell): its
+    topics are /cell2/encoder/joint_states and /cell2/shear_cell/scene. The default encoder topic is the
+    contract's relative name, resolved under the bag's namespace: no flag needed, and the scene is found."""
+    from shear_cell.analysis.pipeline import analyze_bag
+    from shear_cell.scenes.loader import scene_to_yaml
+
+    scene = load_scene("paper", FAST)
+    path = tmp_path / "cell2_bag"
+    n = 0
+    with BagWriter(path, "mcap") as writer:
+        enc_topic, scene_topic = "/cell2/encoder/joint_states", "/cell2/shear_cell/scene"
+        writer.add_topic(enc_topic, messages.JOINT_STATE, topics.topic(topics.ENCODER).qos)
+        writer.add_topic(scene_topic, messages.STRING, topics.topic(topics.SCENE).qos)
+        writer.write_many(scene_topic, [0], [messages.serialize(messages.string_msg(scene_to_yaml(scene, 3)),
+                                                                messages.STRING)])
+        for _, enc in simulate_encoder(scene, 3, 100.0):
+            t_ns = np.rint(enc.t * 1e9).astype(np.int64)
+            angles = np.column_stack((enc.theta_d, enc.phi))
+            writer.write_many(enc_topic, t_ns.tolist(), messages.joint_state_cdr(t_ns, ("motor", "plate"), angles))
+            n += t_ns.size
+    proc = _analyze(path, "--out", tmp_path / "out", *QUICK, "--no-report")
+    assert proc.returncode == 0, proc.stderr
+    flat = json.loads((tmp_path / "out" / "results.json").read_text())
+    assert flat["analysis.samples"] == n                        # every sample of /cell2/encoder/joint_states
+    assert flat["scene.seed"] == 3 and flat["analysis.kappa"] == scene.spring.kappa   # constants from its scene
+    # the same through the library; an absolute name is taken as it is (and this bag has no /encoder/...)
+    assert analyze_bag(path, options=_quick_options()).n_samples == n
+    with pytest.raises(BagError, match="/encoder/joint_states"):
+        analyze_bag(path, options=_quick_options(), encoder_topic="/encoder/joint_states")
+
+
+def test_the_bag_is_analysed_as_it_is_read(bag: Path, monkeypatch: pytest.MonkeyPatch) -> None:
+    """Memory flat in bag length: the encoder topic is decoded a chunk at a time as the analysis consumes it
+    (when the first chunk has been analysed, at most the next one has been decoded), never read whole first."""
+    from shear_cell.analysis import pipeline
+    from shear_cell.recording.reader import BagReader
+
+    decoded: list[int] = []
+
+    class CountingReader(BagReader):
+        def iter_chunks(self, *args, **kwargs):
+            for ch in super().iter_chunks(*args, **kwargs):
+                decoded.append(len(ch["t"]))
+                yield ch
+
+    monkeypatch.setattr(pipeline, "BagReader", CountingReader)
+    seen: list[tuple[int, int]] = []
+    opts = AnalysisOptions(window=11, friction_bias_correction="none", chunk_size=2000)
+    res = pipeline.analyze_bag(bag, options=opts, progress=lambda n, total: seen.append((n, len(decoded))))
+    assert len(decoded) > 20 and sum(decoded) == res.n_samples     # many chunks, every sample analysed
+    assert seen[0][1] <= 2, seen[:3]
+    assert all(k <= n // 2000 + 1 for n, k in seen), seen[:5]       # never more than one chunk ahead

@@ -57,6 +57,10 @@ def test_lag_sums_equal_the_brute_force_lagged_products() -> None:
         den = sum(np.count_nonzero(i < x.size - j) for i in blocks)
         assert ls.autocovariance(w)[j] == pytest.approx(num / den, rel=1e-9)
     assert ls.replicate_mean(w) == pytest.approx(m)
+    # every replicate at once (one matrix product) equals one at a time
+    batch = ls.autocovariances(plan.weights)
+    np.testing.assert_allclose(batch, [ls.autocovariance(v) for v in plan.weights], rtol=1e-12)
+    np.testing.assert_allclose(ls.replicate_means(plan.weights), [ls.replicate_mean(v) for v in plan.weights])
 
 
 def test_error_factor_restores_the_variance_of_the_mean_of_an_exponentially_correlated_series() -> None:
@@ -103,13 +107,16 @@ def test_flat_naming_scheme_and_json(tmp_path) -> None:
     no = Estimate.unresolved("few_events", "3 events, need >= 20", raw=7.0)
     flat = {**ok.flat("a.b"), **no.flat("a.c"), **EstimateList.of([ok, no]).flat("a.list")}
     assert flat["a.b"] == 2.0 and flat["a.b_err"] == 0.1 and flat["a.b_ci"] == [1.8, 2.2]
-    assert flat["validity.a.b"] == {"resolved": True, "code": None, "reason": None, "err_method": "block_bootstrap"}
+    assert flat["validity.a.b"] == {"resolved": True, "code": None, "reason": None, "err_method": "block_bootstrap",
+                                    "raw_value": None}
     text = json.dumps(_jsonable(flat))
     back = json.loads(text)
     assert back["a.c"] is None and back["a.c_err"] is None and back["a.c_ci"] == [None, None]
+    # the raw fit of an unresolved estimate is not a result: only in its validity record, machine-readable
     assert back["validity.a.c"] == {"resolved": False, "code": "few_events", "reason": "3 events, need >= 20",
-                                    "err_method": None}
-    assert "7.0" not in text                          # the raw fit of an unresolved estimate is not a result
+                                    "err_method": None, "raw_value": 7.0}
+    assert [k for k, v in back.items() if v == 7.0 or (isinstance(v, list) and 7.0 in v)] == []
     assert back["a.list"] == [2.0, None] and back["validity.a.list"]["resolved"]
+    assert back["validity.a.list"]["raw_value"] == [None, 7.0]
     assert Estimate.make(1.0, math.nan, (0.0, 2.0), "sandwich").validity.code == "no_uncertainty"
     assert ok.gate(False, "at_bound", "at the bound").validity.code == "at_bound"

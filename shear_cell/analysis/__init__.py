@@ -5,6 +5,7 @@ Pure functions on arrays and frozen dataclasses:
 - :mod:`~shear_cell.analysis.results` -- the naming scheme of results.json (``X``, ``X_err``, ``X_ci``,
   ``validity.X``), :class:`Estimate`, validity codes
 - :mod:`~shear_cell.analysis.uncertainty` -- plate-angle blocks and the block bootstrap
+- :mod:`~shear_cell.analysis.calibration` -- synthetic records with known truth, coverage of the intervals
 - :mod:`~shear_cell.analysis.stages` -- the stages (record, torque, correlation, sum variable, friction,
   landscape, events, velocity), one typed result each, each with its options
 - :mod:`~shear_cell.analysis.options` -- every stage's options in one validated mapping

@@ -22,9 +22,20 @@ bootstrap difference theta_enc - theta_hat carries it in full). Subtracting it:
     theta_corrected = theta_hat * theta_true / theta_enc           (gamma, omega0, D, a: > 0, corrected in log)
 
 What is not corrected is the likelihood's own bias on exact data. The
-standard errors are those of the data fit (rescaled with the corrected
-value); the correction's own noise is small (paired) and not added (its
-effect on coverage is measured by bench/bench_calibration.py).
+correction has its own statistical error (one bootstrap record): the two
+fits' block influences on the same plate-angle blocks
+(:func:`~shear_cell.analysis.friction_fit.block_influence`, blocks of
+``BLOCK_CORRELATION_ANGLES`` / a) give the covariance of their difference,
+which is added to the data fit's errors (rescaled with the corrected value)
+in :meth:`BiasCorrection.combine`.
+
+Before anything is simulated, the values to simulate are checked against
+physical ranges derived from the record they were fitted to
+(:class:`FitRanges`): a fit that ran to an absurd corner (omega0 far above
+the fastest slip, a correlation angle shorter than the grid step or longer
+than the record, a landscape stronger than the whole torque's scatter) is
+refused with :class:`CorrectionRefusedError` naming the parameters, instead of
+simulating a scene nobody measured (which may not even finish).
 
 The simulation is passed in (``simulate``, e.g.
 ``shear_cell.offline.simulate_encoder``), so the analysis does not import
@@ -39,19 +50,21 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterable, Iterator
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
 import numpy as np
 
-from shear_cell.analysis.friction_fit import LikelihoodFit, fit_friction_likelihood
+from shear_cell.analysis.friction_fit import LikelihoodFit, block_influence, fit_friction_likelihood
 from shear_cell.errors import AnalysisError, ParameterError
 from shear_cell.estimator.resample import StreamingAngleResampler
 from shear_cell.scenes import validate_scene
 from shear_cell.scenes.spec import Scene
 
-__all__ = ["CORRECTED", "MAX_BIAS_FACTOR", "MAX_TAU0_BIAS", "BiasCorrection", "BootstrapCorrector",
-           "CorrectionOptions", "Simulate", "bootstrap_seed", "correct", "corrector_for", "fitted_scene"]
+__all__ = ["CORRECTED", "DEPTH_FACTOR", "MAX_BIAS_FACTOR", "MAX_LANDSCAPE_TO_TORQUE_STD", "MAX_TAU0_BIAS",
+           "MIN_FIT_CORRELATION_ANGLES", "Analyse", "BiasCorrection", "BootstrapCorrector", "CorrectionOptions",
+           "CorrectionRefusedError", "FitRanges", "GridFit", "Simulate", "bootstrap_seed", "correct", "correction_sd",
+           "corrector_for", "fitted_scene"]
 
 
 class _Truth(Protocol):
@@ -102,6 +115,134 @@ CORRECTED: dict[str, bool] = {"tau0": False, "gamma": True, "omega0": True, "D":
 #: estimator's real biases are ~10 %; a on a short record scatters by tens of %).
 MAX_BIAS_FACTOR = 3.0
 MAX_TAU0_BIAS = 0.5
+#: the correction's error: blocks of this many correlation angles 1/a of the bootstrap record, at most MAX_BLOCKS
+BLOCK_CORRELATION_ANGLES = 5.0
+MAX_BLOCKS = 100
+#: a likelihood fit whose correlation angle 1/a exceeds the grid's span / this has run to the a -> 0 ridge
+#: (tau0 trades against the landscape's level)
+MIN_FIT_CORRELATION_ANGLES = 2.0
+#: (2 ln 2 - 1): the weakening depth of tau_d is this times gamma omega0
+DEPTH_FACTOR = 2 * math.log(2) - 1
+#: the landscape's std sqrt(D/a) can exceed the torque's own std (tau_d(v) + tau_s + estimator noise) by at
+#: most this factor (the torque's variance is var tau_d(v) + D/a + noise^2)
+MAX_LANDSCAPE_TO_TORQUE_STD = 3.0
+#: the friction law's static threshold tau0 is at most this times the largest torque on the grid
+MAX_TAU0_TO_TORQUE = 2.0
+
+
+class CorrectionRefusedError(AnalysisError):
+    """The fitted values are outside the physical ranges of the record (:class:`FitRanges`): nothing simulated.
+
+    Attributes
+    ----------
+    violations : dict
+        Parameter name -> the sentence saying which range it left.
+    """
+
+    def __init__(self, violations: dict[str, str]) -> None:
+        self.violations = dict(violations)
+        super().__init__("bootstrap refused: the fit is outside the record's physical ranges: "
+                         + "; ".join(violations.values()))
+
+
+@dataclass(frozen=True)
+class FitRanges:
+    """Physical ranges of the likelihood's parameters, from the record they were fitted to.
+
+    A value outside them is a fit that ran to a bound or beyond the data, not
+    a measurement: the bootstrap refuses to simulate it and the friction stage
+    reports it ``at_bound``.
+
+    ===========  ====================================================================================
+    tau0         0 < tau0 <= MAX_TAU0_TO_TORQUE x the largest torque on the grid (N m)
+    gamma        gamma > 0 (the log law's weakening) and the weakening depth
+                 (2 ln 2 - 1) gamma min(omega0, v_max) < tau0 (tau_d stays positive)
+    omega0       0 < omega0 <= v_max, the fastest velocity on the grid (rad/s)
+    a            MIN_FIT_CORRELATION_ANGLES / angle_span <= a <= 1 / step (1/rad): at least that many
+                 correlation angles in the record, and a correlation angle no shorter than a grid step
+    D            D > 0 and the landscape's std sqrt(D/a) <= MAX_LANDSCAPE_TO_TORQUE_STD x the torque's std
+    ===========  ====================================================================================
+
+    Attributes
+    ----------
+    tau_max : float
+        Largest torque on the grid (N m).
+    tau_std : float
+        Standard deviation of the torque on the grid (N m).
+    v_max : float
+        Fastest velocity on the grid (rad/s).
+    angle_span : float
+        Plate travel covered by the grid (rad).
+    step : float
+        Grid step (rad).
+    """
+
+    tau_max: float
+    tau_std: float
+    v_max: float
+    angle_span: float
+    step: float
+
+    @staticmethod
+    def of_record(tau: np.ndarray, v: np.ndarray, *, step: float, angle_span: float) -> FitRanges:
+        """The ranges of a record given as torque (N m) and velocity (rad/s) on its likelihood grid."""
+        tau = np.asarray(tau, dtype=float)
+        v = np.asarray(v, dtype=float)
+        if tau.size == 0 or v.size == 0:
+            return FitRanges(math.nan, math.nan, math.nan, float(angle_span), float(step))
+        return FitRanges(float(np.nanmax(np.abs(tau))), float(np.nanstd(tau)), float(np.nanmax(v)),
+                         float(angle_span), float(step))
+
+    def violations(self, values: dict[str, float]) -> dict[str, str]:
+        """Parameter -> why it is outside its range (empty: every value is physical); ``values`` holds
+        tau0, gamma, omega0, D and a."""
+        out: dict[str, str] = {}
+        for k in CORRECTED:
+            x = float(values.get(k, math.nan))
+            if not math.isfinite(x):
+                out[k] = f"{k} = {x} is not a finite number"
+        tau0, gamma, omega0 = (float(values.get(k, math.nan)) for k in ("tau0", "gamma", "omega0"))
+        D, a = float(values.get("D", math.nan)), float(values.get("a", math.nan))
+        if "tau0" not in out and not 0 < tau0 <= MAX_TAU0_TO_TORQUE * self.tau_max:
+            out["tau0"] = (f"tau0 = {tau0:.4g} N m outside (0, {MAX_TAU0_TO_TORQUE:g} x the largest torque "
+                           f"{self.tau_max:.4g} N m]")
+        if "gamma" not in out:
+            depth = DEPTH_FACTOR * gamma * min(omega0, self.v_max) if math.isfinite(omega0) else math.nan
+            if not gamma > 0:
+                out["gamma"] = f"gamma = {gamma:.4g} N m s/rad is not > 0 (no velocity weakening resolved)"
+            elif not depth < tau0:
+                out["gamma"] = (f"the weakening depth (2 ln 2 - 1) gamma min(omega0, v_max) = {depth:.4g} N m is "
+                                f"not below tau0 = {tau0:.4g} N m (tau_d would turn negative)")
+        if "omega0" not in out and not 0 < omega0 <= self.v_max:
+            out["omega0"] = (f"omega0 = {omega0:.4g} rad/s outside (0, {self.v_max:.4g}], the fastest velocity "
+                             "on the grid: slips do not reach the minimum of tau_d")
+        a_lo, a_hi = MIN_FIT_CORRELATION_ANGLES / self.angle_span, 1.0 / self.step
+        if "a" not in out and not a_lo <= a <= a_hi:
+            out["a"] = (f"a = {a:.4g} 1/rad outside [{a_lo:.4g}, {a_hi:.4g}]: a correlation angle longer than "
+                        f"the record / {MIN_FIT_CORRELATION_ANGLES:g} or shorter than the grid step")
+        if "D" not in out and "a" not in out:
+            sd = math.sqrt(D / a) if D > 0 else math.nan
+            if not D > 0:
+                out["D"] = f"D = {D:.4g} N^2 m^2/rad is not > 0"
+            elif not sd <= MAX_LANDSCAPE_TO_TORQUE_STD * self.tau_std:
+                out["D"] = (f"the landscape's std sqrt(D/a) = {sd:.4g} N m exceeds {MAX_LANDSCAPE_TO_TORQUE_STD:g} x "
+                            f"the torque's std {self.tau_std:.4g} N m")
+        return out
+
+
+@dataclass(frozen=True)
+class GridFit:
+    """A likelihood fit with the grid data it was fitted to: torque (N m) and velocity (rad/s) every
+    ``fit.step`` rad from the angle ``phi0`` (rad)."""
+
+    fit: LikelihoodFit
+    tau: np.ndarray
+    v: np.ndarray
+    phi0: float
+
+
+#: ``analyse(chunks) -> GridFit``: the record stage and the likelihood on encoder chunks (t, theta_d, phi)
+Analyse = Callable[[Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]], GridFit]
 
 
 @dataclass(frozen=True)
@@ -122,7 +263,10 @@ class BiasCorrection:
     corrected : dict
         The bias-corrected values.
     errors : dict
-        Standard errors of the corrected values.
+        Standard errors of the corrected values (the data fit's and the correction's, :meth:`combine`).
+    correction_sd : dict
+        Standard deviation of the paired difference theta_enc vs theta_true
+        (tau0: N m; the others: of its log).
     factor : float
         Bootstrap record length / data record length.
     duration : float
@@ -139,6 +283,21 @@ class BiasCorrection:
     factor: float
     duration: float
     seed: int
+    correction_sd: dict[str, float] = field(default_factory=dict)
+
+    def combine(self, errors: dict[str, float]) -> dict[str, float]:
+        """Errors of the corrected values from the data fit's ``errors``: rescaled with the correction and
+        added in quadrature to the correction's own error."""
+        out = dict(errors)
+        for k, log in CORRECTED.items():
+            e = float(errors.get(k, math.nan))
+            sd = float(self.correction_sd.get(k, 0.0))
+            if log:
+                c = self.corrected[k]
+                out[k] = math.hypot(e * c / self.fitted[k], c * sd)
+            else:
+                out[k] = math.hypot(e, sd)
+        return out
 
     @property
     def bias(self) -> dict[str, float]:
@@ -207,7 +366,8 @@ def fitted_scene(scene: Scene, values: dict[str, float]) -> Scene:
 
 def correct(fitted: dict[str, float], boot: dict[str, float], truth: dict[str, float],
             errors: dict[str, float]) -> tuple[dict[str, float], dict[str, float]]:
-    """Subtract the paired bias ``boot - truth`` from ``fitted``; returns (corrected values, standard errors)."""
+    """Subtract the paired bias ``boot - truth`` from ``fitted``; returns (corrected values, the data fit's
+    standard errors rescaled with them; :meth:`BiasCorrection.combine` adds the correction's own error)."""
     out, err = {}, {}
     for k, log in CORRECTED.items():
         th, tb, tt = float(fitted[k]), float(boot[k]), float(truth[k])
@@ -263,12 +423,13 @@ class BootstrapCorrector:
         self.iterations = iterations
         self.simulate = simulate
 
-    def paired_fits(self, values: dict[str, float], fit: LikelihoodFit, duration: float,
-                    analyse: Callable[[Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]], LikelihoodFit]
-                    ) -> tuple[dict[str, float], dict[str, float]]:
-        """Simulate the scene at ``values`` for ``duration`` s; return (encoder fit, ground-truth fit) values."""
+    def paired_fits(self, values: dict[str, float], fit: LikelihoodFit, duration: float, analyse: Analyse
+                    ) -> tuple[dict[str, float], dict[str, float], dict[str, float]]:
+        """Simulate the scene at ``values`` for ``duration`` s; return the encoder fit's and the ground-truth
+        fit's values and the standard deviation of their difference (:func:`correction_sd`)."""
         scene = fitted_scene(self.scene, values)
         grid = StreamingAngleResampler(fit.step, 2)
+        true_phi: list[np.ndarray] = []
         true_tau: list[np.ndarray] = []
         true_v: list[np.ndarray] = []
 
@@ -277,30 +438,88 @@ class BootstrapCorrector:
             for chunk in self.simulate(scene, self.seed, duration):
                 gt, s = chunk
                 g = grid.push(gt.phi, gt.t, gt.tau, gt.v)
+                true_phi.append(g.phi)
                 true_tau.append(g.values[0])
                 true_v.append(g.values[1])
                 yield s.t, s.theta_d, s.phi
 
         star = analyse(chunks())
-        n = round(star.angle_span / fit.step) + 1      # the same stretch of plate angle as the encoder fit
-        truth = fit_friction_likelihood(np.concatenate(true_tau)[:n], np.concatenate(true_v)[:n], step=fit.step,
-                                        inertia=scene.plate.inertia, velocity_threshold=fit.velocity_threshold,
-                                        start=values, noise=False, errors=False)
-        return {k: float(getattr(star, k)) for k in CORRECTED}, {k: float(getattr(truth, k)) for k in CORRECTED}
+        n = round(star.fit.angle_span / fit.step) + 1      # the same stretch of plate angle as the encoder fit
+        tphi, ttau, tv = (np.concatenate(x)[:n] for x in (true_phi, true_tau, true_v))
+        truth = fit_friction_likelihood(ttau, tv, step=fit.step, inertia=scene.plate.inertia,
+                                        velocity_threshold=fit.velocity_threshold, start=values, noise=False,
+                                        errors=False)
+        sd = correction_sd(star, GridFit(truth, ttau, tv, float(tphi[0]) if tphi.size else 0.0),
+                           inertia=scene.plate.inertia)
+        return ({k: float(getattr(star.fit, k)) for k in CORRECTED}, {k: float(getattr(truth, k)) for k in CORRECTED},
+                sd)
 
-    def __call__(self, fit: LikelihoodFit, duration: float,
-                 analyse: Callable[[Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]], LikelihoodFit]
-                 ) -> BiasCorrection:
+    def __call__(self, fit: LikelihoodFit, duration: float, analyse: Analyse,
+                 ranges: FitRanges | None = None) -> BiasCorrection:
         """Correct ``fit`` (of a record ``duration`` s long).
 
-        ``analyse(chunks) -> LikelihoodFit`` runs the same analysis
-        (estimator, grid, likelihood) on encoder chunks ``(t, theta_d, phi)``.
+        ``analyse(chunks) -> GridFit`` runs the same analysis (estimator,
+        grid, likelihood) on encoder chunks ``(t, theta_d, phi)``.
+
+        Raises
+        ------
+        CorrectionRefusedError
+            The values to simulate (the fit, or an iteration's corrected
+            values) are outside ``ranges``: nothing is simulated.
+        AnalysisError
+            The fitted scene is not valid, or the bootstrap fits are degenerate.
         """
         fitted = {k: float(getattr(fit, k)) for k in CORRECTED}
+        if not (math.isfinite(duration) and duration > 0):
+            raise AnalysisError(f"bootstrap: record duration {duration} s is not a positive number")
         boot_duration = self.factor * float(duration)
         current = fitted
         for _ in range(self.iterations):
-            boot, true = self.paired_fits(current, fit, boot_duration, analyse)
+            bad = ranges.violations(current) if ranges is not None else {}
+            if bad:
+                raise CorrectionRefusedError(bad)
+            boot, true, sd = self.paired_fits(current, fit, boot_duration, analyse)
             corrected, errors = correct(fitted, boot, true, fit.errors)
             current = corrected
-        return BiasCorrection(fitted, boot, true, corrected, errors, self.factor, boot_duration, self.seed)
+        bc = BiasCorrection(fitted, boot, true, corrected, errors, self.factor, boot_duration, self.seed, sd)
+        return replace(bc, errors=bc.combine(fit.errors))
+
+
+def correction_sd(enc: GridFit, truth: GridFit, *, inertia: float) -> dict[str, float]:
+    """Standard deviation of the paired difference enc - truth of the corrected parameters.
+
+    Both fits see the same bootstrap record: their influences on the same
+    plate-angle blocks (:func:`~shear_cell.analysis.friction_fit.block_influence`;
+    blocks of ``BLOCK_CORRELATION_ANGLES`` / a, at most ``MAX_BLOCKS``)
+    differ by the estimator's error alone; the spread of that difference
+    over the blocks is the correction's error. tau0 in N m, the others of
+    the log of the parameter. NaNs when fewer than 2 blocks fit, or a
+    Hessian is singular.
+    """
+    nan = dict.fromkeys(CORRECTED, math.nan)
+    step = enc.fit.step
+    span = enc.fit.angle_span
+    k = int(min(MAX_BLOCKS, span * enc.fit.a / BLOCK_CORRELATION_ANGLES)) if enc.fit.a > 0 else 0
+    if k < 2 or enc.tau.size < 2 or truth.tau.size < 2:
+        return nan
+    length = span / k
+
+    def blocks(g: GridFit) -> np.ndarray:
+        phi = g.phi0 + np.arange(g.tau.size) * step
+        b: np.ndarray = np.clip(np.floor((phi - enc.phi0) / length), 0, k - 1).astype(np.intp)
+        return b
+
+    try:
+        ie = block_influence(enc.fit, enc.tau, enc.v, inertia=inertia, block_index=blocks(enc), noise=True)
+        it = block_influence(truth.fit, truth.tau, truth.v, inertia=inertia, block_index=blocks(truth), noise=False)
+    except np.linalg.LinAlgError:
+        return nan
+    m = min(ie.shape[0], it.shape[0])
+    d = ie[:m, :5] - it[:m, :5]
+    d = d - d.mean(axis=0)
+    var = np.sum(d * d, axis=0) * (m / max(m - 1, 1))
+    sd = np.sqrt(var)
+    # coordinates: tau0, gamma, ln omega0, ln a, ln D; gamma is corrected in log: d ln gamma = d gamma / gamma
+    g = enc.fit.gamma
+    return {"tau0": float(sd[0]), "gamma": float(sd[1] / g) if g > 0 else math.nan, "omega0": float(sd[2]),
+            "a": float(sd[3]), "D": float(sd[4])}

@@ -67,6 +67,7 @@ __all__ = [
     "FrictionFit",
     "LikelihoodFit",
     "VelocityBins",
+    "block_influence",
     "fit_friction",
     "fit_friction_likelihood",
     "likelihood_errors",
@@ -544,17 +545,46 @@ def likelihood_errors(fit: LikelihoodFit, tau: np.ndarray, v: np.ndarray, *, ine
     ``block_index`` (one plate-angle block per grid point) the errors are the
     block sandwich, else the inverse observed information.
     """
+    f, x = _at_fit(fit, tau, v, inertia=inertia, block_index=block_index, noise=noise, jacobian=jacobian)
+    vals = {k: float(getattr(fit, k)) for k in _LIK_NAMES}
+    errs, hess, method = _errors(f, x, vals, noise, block_index)
+    return replace(fit, errors=errs, hessian_errors=hess, err_method=method)
+
+
+def _at_fit(fit: LikelihoodFit, tau: np.ndarray, v: np.ndarray, *, inertia: float, block_index: np.ndarray | None,
+            noise: bool, jacobian: bool) -> tuple[_Objective, np.ndarray]:
+    """The objective of ``fit``'s grid data and its optimum in the fit coordinates."""
     t, vv = _grid_arrays(tau, v, fit.step)
     if block_index is not None and np.asarray(block_index).shape != t.shape:
         raise ParameterError("block_index", np.asarray(block_index).shape, f"one block per grid point ({t.size})")
     f = _Objective(t, vv, _selection(vv, fit.velocity_threshold), fit.step, inertia, noise, jacobian)
     x = np.array([fit.tau0, fit.gamma, np.log(fit.omega0), np.log(fit.a), np.log(fit.D),
                   np.log(max(fit.noise_std, 1e-300))])
-    if not noise:
-        x = x[:5]
-    vals = {k: float(getattr(fit, k)) for k in _LIK_NAMES}
-    errs, hess, method = _errors(f, x, vals, noise, block_index)
-    return replace(fit, errors=errs, hessian_errors=hess, err_method=method)
+    return f, (x if noise else x[:5])
+
+
+def block_influence(fit: LikelihoodFit, tau: np.ndarray, v: np.ndarray, *, inertia: float, block_index: np.ndarray,
+                    noise: bool = True, jacobian: bool = True) -> np.ndarray:
+    """First-order effect of each plate-angle block on the fit: -H^-1 s_b, shape (blocks, coordinates).
+
+    Coordinates: (tau0, gamma, ln omega0, ln a, ln D[, ln noise_std]). The
+    sum of the outer products over the blocks is the sandwich covariance;
+    the difference of two fits' influences on the same blocks (a paired
+    design) gives the covariance of the difference of the fits.
+
+    Raises
+    ------
+    numpy.linalg.LinAlgError
+        Singular Hessian.
+    """
+    f, x = _at_fit(fit, tau, v, inertia=inertia, block_index=block_index, noise=noise, jacobian=jacobian)
+    _, H = _fd_hessian(f, x)
+    scores = _fd_scores(f, x)
+    ok = np.all(np.isfinite(scores), axis=1)
+    K = int(np.max(block_index)) + 1
+    sb = np.array([np.bincount(block_index[ok], scores[ok, i], minlength=K) for i in range(x.size)]).T
+    out: np.ndarray = -(_inverse(H) @ sb.T).T
+    return out
 
 
 def _errors(f: _Objective, x: np.ndarray, vals: dict[str, float], noise: bool,

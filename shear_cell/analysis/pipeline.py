@@ -16,6 +16,7 @@ A thin orchestrator of the stages in :mod:`shear_cell.analysis.stages`:
 from __future__ import annotations
 
 import importlib
+import itertools
 import json
 import math
 from collections.abc import Callable, Iterable, Iterator
@@ -26,7 +27,7 @@ from typing import Any
 import numpy as np
 
 from shear_cell.analysis.autocorrelation import AutocorrelationFit
-from shear_cell.analysis.bootstrap import BiasCorrection, BootstrapCorrector, Simulate, corrector_for
+from shear_cell.analysis.bootstrap import BiasCorrection, BootstrapCorrector, GridFit, Simulate, corrector_for
 from shear_cell.analysis.friction_fit import FrictionFit, LikelihoodFit
 from shear_cell.analysis.options import AnalysisOptions
 from shear_cell.analysis.spectrum import SpectrumFit
@@ -35,7 +36,7 @@ from shear_cell.analysis.stages.events import EventsResult, EventStatistics, run
 from shear_cell.analysis.stages.friction import (
     FrictionResult,
     LikelihoodData,
-    fit_likelihood,
+    fit_likelihood_grid,
     friction_point,
     run_friction,
 )
@@ -68,10 +69,11 @@ __all__ = [
     "write_results_json",
 ]
 
-ENCODER_TOPIC = "/encoder/joint_states"
+#: the encoder's contract topic, relative: resolved under the bag's namespace (``BagReader.resolve``)
+ENCODER_TOPIC = "encoder/joint_states"
 Chunks = Iterable[tuple[np.ndarray, np.ndarray, np.ndarray]]
 BootstrapAnalyse = Callable[[Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]], int, float, dict[str, float]],
-                            LikelihoodFit]
+                            GridFit]
 
 
 @dataclass(frozen=True)
@@ -310,7 +312,7 @@ def _bootstrap_analysis(rec: RecordInfo, opts: AnalysisOptions) -> BootstrapAnal
     """The record stage and the likelihood on a bootstrap record (same constants, threshold, grid multiple)."""
 
     def analyse(chunks: Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]], m: int, factor: float,
-                start: dict[str, float]) -> LikelihoodFit:
+                start: dict[str, float]) -> GridFit:
         b = _accumulator(rec.kappa, rec.inertia, rec.rate, rec.velocity_threshold, opts)
         for t, theta_d, phi in chunks:
             b.push(np.asarray(t, dtype=float), np.asarray(theta_d, dtype=float), np.asarray(phi, dtype=float))
@@ -318,11 +320,9 @@ def _bootstrap_analysis(rec: RecordInfo, opts: AnalysisOptions) -> BootstrapAnal
         bt, bv, bphi = b.friction_grid()
         if bt.size == 0:
             raise AnalysisError("bootstrap record: no grid points")
-        fit, _ = fit_likelihood(LikelihoodData(bt, bv, bphi, opts.friction_grid_step), np.empty(0),
-                                inertia=rec.inertia, rate=rec.rate, threshold=rec.velocity_threshold,
-                                window=opts.window, opts=opts, m=m,
-                                max_points=math.ceil(factor * opts.friction_max_points), start=start)
-        return fit
+        return fit_likelihood_grid(LikelihoodData(bt, bv, bphi, opts.friction_grid_step), inertia=rec.inertia,
+                                   threshold=rec.velocity_threshold, opts=opts, m=m,
+                                   max_points=math.ceil(factor * opts.friction_max_points), start=start)
 
     return analyse
 
@@ -513,13 +513,17 @@ def analyze_bag(path: str | Path, *, options: AnalysisOptions | None = None, enc
     options : AnalysisOptions, optional
         kappa, inertia, rate and resolution default to the bag's scene.
     encoder_topic : str
-        sensor_msgs/JointState topic with motor and plate angles (rad).
+        sensor_msgs/JointState topic with motor and plate angles (rad). A
+        relative name (the default ``encoder/joint_states``) resolves under
+        the bag's namespace (``BagReader.namespace``: a bag recorded from
+        ``bringup --namespace cell2`` gives ``/cell2/encoder/joint_states``);
+        an absolute name is used as it is.
     joints : (str, str)
         Joint names of the motor and plate angle.
     torque_topic : str, optional
         geometry_msgs/WrenchStamped topic of a recorded torque (e.g. the
-        torque_estimator node's ``/torque/estimate``): summarized as
-        ``recorded_torque.*``. A bag with this topic and no encoder topic
+        torque_estimator node's ``torque/estimate``; a relative name resolves
+        as ``encoder_topic``): summarized as ``recorded_torque.*``. A bag with this topic and no encoder topic
         gives the torque summary only.
     progress : callable, optional
         ``progress(done, total)`` in messages.
@@ -542,7 +546,9 @@ def analyze_bag(path: str | Path, *, options: AnalysisOptions | None = None, enc
         scene = bag.scene
         flat_scene = flatten_scene(scene, bag.seed)
         recorded = None
+        encoder_topic = bag.resolve(encoder_topic)
         if torque_topic is not None:
+            torque_topic = bag.resolve(torque_topic)
             recorded = summarize_torque_chunks(
                 (ch["torque_z"] for ch in bag.iter_chunks(torque_topic, chunk_size=opts.chunk_size)), torque_topic)
             if encoder_topic not in bag.topics:
@@ -576,7 +582,9 @@ def analyze_bag(path: str | Path, *, options: AnalysisOptions | None = None, enc
         i_m, i_p = _joint_columns(tuple(first.get("names", ())), joints, encoder_topic)
 
         def gen() -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
-            for ch in (first, *chunks):
+            # chain, not (first, *chunks): unpacking would decode the whole topic into memory before the first
+            # chunk is analysed (memory growing with the bag's length)
+            for ch in itertools.chain((first,), chunks):
                 yield ch["t"], ch["position"][:, i_m], ch["position"][:, i_p]
 
         cb = (lambda n: progress(n, total)) if progress is not None else None

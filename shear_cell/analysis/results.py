@@ -14,16 +14,21 @@ written as four keys:
     ``[lo, hi]``, the 95 % confidence interval (the level is
     ``options.confidence``); ``[null, null]`` when not resolved;
 ``validity.X``
-    ``{"resolved": bool, "code": str | null, "reason": str | null, "err_method": str | null}``.
+    ``{"resolved": bool, "code": str | null, "reason": str | null, "err_method": str | null,
+    "raw_value": float | null}``.
     ``resolved`` true means X, X_err and X_ci are numbers; false means all
     three are null and ``code`` says why in one word (below) and ``reason``
-    in a sentence with the numbers that decided it (including the raw fit
-    value when there was one, never presented as a result).
+    in a sentence with the numbers that decided it. ``raw_value`` is the
+    number the fit produced for an estimate that is *not* resolved (a
+    rejected, out-of-range or wrong-model fit), machine-readable for
+    diagnosis and never a result; null when the estimate is resolved or no
+    number was produced.
 
 List-valued estimates (``sum_variable.measured_r`` and ``sum_variable.kotz_r``,
 one entry per block length M) follow the same scheme with lists: ``X`` and
 ``X_err`` are lists, ``X_ci`` a list of pairs, and one ``validity.X`` record
-covers the list (an entry that alone is not resolved is null).
+covers the list (an entry that alone is not resolved is null); its
+``raw_value`` is a list with one entry per M.
 
 Codes (``validity.X.code``)
 ---------------------------
@@ -91,7 +96,7 @@ Uncertainty methods (``validity.X.err_method``)
     ``velocity.mean``: the plate angle is the drive angle minus the spring
     stretch, so the mean velocity over a window differs from the drive's
     by the stretch difference at its ends over its duration; the window runs
-    from the first to the last slip start (the spring loaded, the stretch
+    from the second to the last slip start (the spring loaded, the stretch
     alike at both ends) and the error is the spread of that difference
     (:mod:`shear_cell.analysis.stages.velocity`).
 
@@ -157,9 +162,10 @@ class Validity:
     reason: str | None = None
     err_method: ErrMethod | None = None
 
-    def as_dict(self) -> dict[str, Any]:
-        """The ``validity.X`` record of results.json."""
-        return {"resolved": self.resolved, "code": self.code, "reason": self.reason, "err_method": self.err_method}
+    def as_dict(self, raw_value: float | list[float | None] | None = None) -> dict[str, Any]:
+        """The ``validity.X`` record of results.json (``raw_value``: the unresolved fit's number, or None)."""
+        return {"resolved": self.resolved, "code": self.code, "reason": self.reason, "err_method": self.err_method,
+                "raw_value": raw_value}
 
 
 @dataclass(frozen=True)
@@ -220,10 +226,15 @@ class Estimate:
             return self
         return replace(self, validity=replace(self.validity, err_method=method))
 
+    @property
+    def raw_value(self) -> float | None:
+        """The unresolved fit's number (``validity.X.raw_value``); None when resolved or when there is none."""
+        return None if self.resolved or not math.isfinite(self.raw) else float(self.raw)
+
     def flat(self, key: str) -> dict[str, Any]:
         """``{X, X_err, X_ci, validity.X}`` entries (NaN where not resolved; JSON writes null)."""
         return {key: self.value, f"{key}_err": self.err, f"{key}_ci": [self.ci[0], self.ci[1]],
-                f"validity.{key}": self.validity.as_dict()}
+                f"validity.{key}": self.validity.as_dict(self.raw_value)}
 
 
 @dataclass(frozen=True)
@@ -269,7 +280,14 @@ class EstimateList:
         return {key: [e.value if on else _NAN for e in self.items],
                 f"{key}_err": [e.err if on else _NAN for e in self.items],
                 f"{key}_ci": [[e.ci[0], e.ci[1]] if on else [_NAN, _NAN] for e in self.items],
-                f"validity.{key}": self.validity.as_dict()}
+                f"validity.{key}": self.validity.as_dict(self._raw_values())}
+
+    def _raw_values(self) -> list[float | None] | None:
+        """Per entry, the number not reported (an unresolved entry's raw fit; every entry's value when the
+        list is not resolved); None when there is none."""
+        on = self.resolved
+        raws = [e.raw_value if (on or not e.resolved) else e.value for e in self.items]
+        return raws if any(r is not None for r in raws) else None
 
 
 def flat_estimate(key: str, est: Estimate | EstimateList | None, *, absent: tuple[Code, str] | None = None

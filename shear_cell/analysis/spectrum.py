@@ -120,13 +120,16 @@ class SpectrumFit:
     resolved: bool = True
 
 
-def fit_ou_spectrum(spec: Spectrum, *, k_max: float | None = None, k_min: float = 0.0) -> SpectrumFit:
+def fit_ou_spectrum(spec: Spectrum, *, k_max: float | None = None, k_min: float = 0.0,
+                    start: tuple[float, float] | None = None) -> SpectrumFit:
     """Least squares on log S over wavenumbers in [k_min, k_max].
 
     Log-spaced wavenumbers weigh each decade alike; the Welch estimate's
     log has constant variance (1/segments), so unweighted log residuals are
     appropriate. Default ``k_max``: a fifth of the Nyquist wavenumber
     (above, grid aliasing and the estimator's smoothing bend the spectrum).
+    ``start``: (D, a) to start from (e.g. the data's fit, for bootstrap
+    replicates); default from the low-k plateau and its half-height.
     """
     k, S = spec.k, spec.S
     kmax = float(k_max if k_max is not None else k[-1] / 5)
@@ -155,7 +158,8 @@ def fit_ou_spectrum(spec: Spectrum, *, k_max: float | None = None, k_min: float 
     s_low = float(np.exp(lsb[: max(1, lsb.size // 10)].mean()))
     i_half = int(np.argmin(np.abs(np.exp(lsb) - s_low / 2)))
     a0 = float(max(kb[i_half], 1e-6))
-    res = least_squares(resid, np.log([s_low * a0 * a0 / 2, a0]))
+    x0 = np.log(start) if start is not None and min(start) > 0 else np.log([s_low * a0 * a0 / 2, a0])
+    res = least_squares(resid, x0)
     D, a = np.exp(res.x)
     try:
         J = res.jac

@@ -345,6 +345,23 @@ class LagSums:
         """Mean of the series in a replicate (data units)."""
         return self.mean + float(w @ self.total) / float(w @ self.count)
 
+    def autocovariances(self, W: np.ndarray, lags: int | None = None) -> np.ndarray:
+        """:meth:`autocovariance` of every row of the block weights ``W`` (R, K) at once: (R, lags)."""
+        J = self.S.shape[1] if lags is None else min(int(lags), self.S.shape[1])
+        nj = W @ self.n[:, :J]
+        s = W @ self.S[:, :J]
+        if self.A is not None and self.B is not None:
+            m = (W @ self.total) / (W @ self.count)
+            s = s - m[:, None] * (W @ (self.A[:, :J] + self.B[:, :J])) + nj * (m * m)[:, None]
+        with np.errstate(invalid="ignore", divide="ignore"):
+            out: np.ndarray = np.asarray(s / nj, dtype=float)
+        return out
+
+    def replicate_means(self, W: np.ndarray) -> np.ndarray:
+        """:meth:`replicate_mean` of every row of ``W``."""
+        out: np.ndarray = self.mean + (W @ self.total) / (W @ self.count)
+        return out
+
 
 def lag_sums(x: np.ndarray, plan: BlockPlan, max_lag: int, *, mean_terms: bool = True) -> LagSums:
     """:class:`LagSums` of the grid series ``x`` cut by ``plan`` into its K blocks, lags 0..max_lag."""

@@ -35,11 +35,15 @@ def register(subparsers: Any) -> None:
                         help="output directory (created when the analysis succeeds; may exist)")
     parser.add_argument("--config", metavar="analysis.yaml",
                         help="analysis options (YAML mapping; defaults: config/analysis.yaml)")
-    parser.add_argument("--encoder-topic", default="/encoder/joint_states", metavar="TOPIC",
-                        help="sensor_msgs/JointState topic with [motor, plate] angles (rad)")
+    parser.add_argument("--encoder-topic", default="encoder/joint_states", metavar="TOPIC",
+                        help="sensor_msgs/JointState topic with [motor, plate] angles (rad); a relative name "
+                             "resolves under the bag's namespace (a bag of 'bringup --namespace cell2': "
+                             "/cell2/encoder/joint_states), an absolute one is used as it is "
+                             "(default: encoder/joint_states)")
     parser.add_argument("--torque-topic", default=None, metavar="TOPIC",
                         help="geometry_msgs/WrenchStamped torque topic to summarize as recorded_torque.* "
-                             "(e.g. /torque/estimate); used alone when the bag has no encoder topic")
+                             "(e.g. torque/estimate, resolved as --encoder-topic); used alone when the bag has "
+                             "no encoder topic")
     parser.add_argument("--joints", default="motor,plate", metavar="MOTOR,PLATE",
                         help="joint names of the motor and plate angles (default: motor,plate)")
     parser.add_argument("--set", dest="overrides", action="append", default=[], metavar="KEY=VALUE",

@@ -143,7 +143,7 @@ def _graph_record(bag: Path, opts: Any, interval: float) -> Record:
                    lambda: f"{done[0]} / {done[1]} encoder samples"):
         res = analyze_bag(bag, options=opts, progress=progress, simulate=simulate_encoder)
         with BagReader(bag) as reader:
-            enc = reader.read_all(ENCODER_TOPIC)
+            enc = reader.read_all(reader.resolve(ENCODER_TOPIC))
             names = tuple(enc.get("names", ()))
             i_m, i_p = (names.index("motor"), names.index("plate")) if {"motor", "plate"} <= set(names) else (0, 1)
             t, theta_d, phi = enc["t"], enc["position"][:, i_m], enc["position"][:, i_p]
@@ -259,7 +259,9 @@ def live_vs_offline(reader: Any, res: AnalysisResults, opts: Any,
     from shear_cell.statistics.rolling import gamma_shape_from_log_ratio  # noqa: PLC0415
 
     topics = reader.topics
-    need = ("/torque/estimate", "/torque/plate_velocity")
+    t_est, t_vel, t_ev, t_pdf = (reader.resolve(n) for n in ("torque/estimate", "torque/plate_velocity",
+                                                             "statistics/slip_event", "statistics/torque_pdf"))
+    need = (t_est, t_vel)
     if not all(t in topics for t in need):
         return (Table("Live vs offline", ("check", "result"), (("topics", "the bag lacks " + ", ".join(
             t for t in need if t not in topics)),)),)
@@ -268,7 +270,7 @@ def live_vs_offline(reader: Any, res: AnalysisResults, opts: Any,
     b = est.flush()
     off_ns = np.rint(np.concatenate([a.t, b.t]) * 1e9).astype(np.int64)
     off_tau, off_v = np.concatenate([a.tau, b.tau]), np.concatenate([a.v, b.v])
-    tq, vel = reader.read_all("/torque/estimate"), reader.read_all("/torque/plate_velocity")
+    tq, vel = reader.read_all(t_est), reader.read_all(t_vel)
     _, i_live, i_off = np.intersect1d(tq["t_ns"], off_ns, return_indices=True)
     rows: list[tuple[str, str, str]] = []
     if i_live.size:
@@ -281,8 +283,8 @@ def live_vs_offline(reader: Any, res: AnalysisResults, opts: Any,
         dv = float(np.abs(vel["angular_z"][j_live] - off_v[j_off]).max())
         rows.append(("plate velocity phi' (same)", f"{j_live.size} samples matched",
                      f"max |difference| {dv:.2g} rad/s"))
-    live_ev = np.array([d[:5] for c in reader.iter_chunks("/statistics/slip_event") for d in c["data"]]) \
-        if "/statistics/slip_event" in topics else np.empty((0, 5))
+    live_ev = np.array([d[:5] for c in reader.iter_chunks(t_ev) for d in c["data"]]) \
+        if t_ev in topics else np.empty((0, 5))
     thr = _live_threshold(reader)
     if math.isfinite(thr) and tq["t_ns"].size == vel["t_ns"].size and np.array_equal(tq["t_ns"], vel["t_ns"]):
         redo = StreamingSlipDetector(thr).push(tq["t"], vel["angular_x"], vel["angular_z"], tq["torque_z"])
@@ -295,8 +297,8 @@ def live_vs_offline(reader: Any, res: AnalysisResults, opts: Any,
     rows.append(("slip events of the analysis (encoder, its own threshold)",
                  f"{len(res.events)} at {res.velocity_threshold:.3g} rad/s",
                  f"live node: {len(live_ev)} at {thr:.3g} rad/s" if math.isfinite(thr) else "live threshold unknown"))
-    pdfs = [d for c in reader.iter_chunks("/statistics/torque_pdf") for d in c["data"]] \
-        if "/statistics/torque_pdf" in topics else []
+    pdfs = [d for c in reader.iter_chunks(t_pdf) for d in c["data"]] \
+        if t_pdf in topics else []
     if pdfs and tq["t_ns"].size:
         count, mean, std, skew, shape = (float(x) for x in pdfs[-1][-5:])
         period = 1_000_000_000  # statistics.publish_period (config/statistics.yaml): 1 s of simulated time

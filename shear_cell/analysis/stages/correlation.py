@@ -131,9 +131,9 @@ def run_correlation(x: np.ndarray, step: float, plan: BlockPlan, opts: Correlati
     lags = point.lags
     reps = np.empty((plan.replicates, 2))
     acfs = np.empty((plan.replicates, lags.size))
-    for i, w in enumerate(plan.weights):
-        c = ls.autocovariance(w)
-        acf = c / c[0]
+    cs = ls.autocovariances(plan.weights)
+    for i in range(plan.replicates):
+        acf = cs[i] / cs[i, 0]
         acfs[i] = acf
         reps[i] = _refit(acf, lags, opts)
     phi_c = interval(point.phi_c, reps[:, 0], plan, positive=True)

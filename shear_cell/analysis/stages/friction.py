@@ -30,7 +30,15 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
-from shear_cell.analysis.bootstrap import CORRECTED, BiasCorrection, BootstrapCorrector
+from shear_cell.analysis.bootstrap import (
+    CORRECTED,
+    DEPTH_FACTOR,
+    MIN_FIT_CORRELATION_ANGLES,
+    BiasCorrection,
+    BootstrapCorrector,
+    FitRanges,
+    GridFit,
+)
 from shear_cell.analysis.friction_fit import (
     FrictionFit,
     LikelihoodFit,
@@ -46,7 +54,8 @@ from shear_cell.analysis.uncertainty import BlockPlan, interval, interval_from_e
 from shear_cell.errors import AnalysisError
 
 __all__ = ["FRICTION_SMOOTHING_STEPS", "FrictionOptions", "FrictionPoint", "FrictionResult", "LikelihoodData",
-           "fit_likelihood", "friction_point", "run_friction", "smoothing_multiple"]
+           "fit_likelihood", "fit_likelihood_grid", "fit_ranges", "friction_point", "run_friction",
+           "smoothing_multiple"]
 
 #: the likelihood grid step is at least (estimator smoothing length in angle) / this
 FRICTION_SMOOTHING_STEPS = 8
@@ -54,8 +63,6 @@ FRICTION_SMOOTHING_STEPS = 8
 MAX_RELATIVE_ERROR = 1.0
 #: a strength (landscape std, estimator noise) below this fraction of the other is at its bound 0
 MIN_STRENGTH_RATIO = 1e-2
-#: (2 ln 2 - 1): the weakening depth of tau_d is this times gamma omega0
-DEPTH_FACTOR = 2 * math.log(2) - 1
 _KEYS = ("tau0", "gamma", "omega0")
 
 
@@ -128,6 +135,13 @@ def smoothing_multiple(grid_v: np.ndarray, step: float, *, rate: float, window: 
     return max(1, math.ceil(smooth / (FRICTION_SMOOTHING_STEPS * step)))
 
 
+def fit_ranges(data: LikelihoodData, fit: LikelihoodFit, m: int, max_points: int) -> FitRanges:
+    """The physical ranges (:class:`~shear_cell.analysis.bootstrap.FitRanges`) of ``fit`` from the grid points
+    it was fitted to (every m-th, the first ``max_points``)."""
+    ftau, fv, _ = _thin(data, m, max_points)
+    return FitRanges.of_record(ftau, fv, step=fit.step, angle_span=fit.angle_span)
+
+
 def fit_likelihood(data: LikelihoodData, grid_v: np.ndarray, *, inertia: float, rate: float, threshold: float,
                    window: int, opts: FrictionOptions, m: int | None = None, max_points: int | None = None,
                    start: dict[str, float] | None = None) -> tuple[LikelihoodFit, int]:
@@ -142,6 +156,15 @@ def fit_likelihood(data: LikelihoodData, grid_v: np.ndarray, *, inertia: float, 
     ftau, fv, _ = _thin(data, m, max_points or opts.friction_max_points)
     return fit_friction_likelihood(ftau, fv, step=m * data.step, inertia=inertia, velocity_threshold=threshold,
                                    start=start, errors=False), m
+
+
+def fit_likelihood_grid(data: LikelihoodData, *, inertia: float, threshold: float, opts: FrictionOptions, m: int,
+                        max_points: int, start: dict[str, float] | None) -> GridFit:
+    """:func:`fit_likelihood` at a given grid multiple ``m``, with the grid data fitted (the bootstrap's fit)."""
+    ftau, fv, fphi = _thin(data, m, max_points)
+    fit = fit_friction_likelihood(ftau, fv, step=m * data.step, inertia=inertia, velocity_threshold=threshold,
+                                  start=start, errors=False)
+    return GridFit(fit, ftau, fv, float(fphi[0]) if fphi.size else data.phi0)
 
 
 @dataclass(frozen=True)
@@ -175,7 +198,8 @@ class FrictionPoint:
     def tau_d_fit(self, bins: VelocityBins, vmax: float, landscape_law: str | None) -> FrictionFit | None:
         """The friction law tau_s is formed with: the likelihood's when its model holds, else the binned fit."""
         lik = self.likelihood_fit
-        if lik is not None and landscape_law in (None, "ou", "none") and lik.gamma >= 0:
+        if (lik is not None and landscape_law in (None, "ou", "none") and lik.gamma >= 0
+                and lik.a * lik.angle_span >= MIN_FIT_CORRELATION_ANGLES):
             fb = self.binned_fit
             return lik.friction(fb.bins if fb is not None else bins, bool(lik.omega0 < vmax))
         return self.binned_fit
@@ -186,10 +210,10 @@ def friction_point(bins: VelocityBins, grid_v: np.ndarray, lik_data: LikelihoodD
                    landscape_law: str | None = None, bias_corrector: BootstrapCorrector | None = None,
                    duration: float = math.nan,
                    bootstrap_analyse: Callable[[Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]], int, float,
-                                                dict[str, float]], LikelihoodFit] | None = None) -> FrictionPoint:
+                                                dict[str, float]], GridFit] | None = None) -> FrictionPoint:
     """The binned fit, the likelihood fit and its bootstrap bias correction (values only).
 
-    ``bootstrap_analyse(chunks, m, factor, start) -> LikelihoodFit`` runs the
+    ``bootstrap_analyse(chunks, m, factor, start) -> GridFit`` runs the
     record stage and the likelihood on a bootstrap record (same estimator,
     threshold, grid-step multiple m).
     """
@@ -212,6 +236,11 @@ def friction_point(bins: VelocityBins, grid_v: np.ndarray, lik_data: LikelihoodD
     try:
         raw, m = fit_likelihood(lik_data, grid_v, inertia=inertia, rate=rate, threshold=threshold, window=window,
                                 opts=opts, start=_start(fb))
+        if raw.a * raw.angle_span < MIN_FIT_CORRELATION_ANGLES and _start(fb) is not None:
+            # on the a -> 0 ridge (a local optimum): once more from the data's own start, keep the better
+            again, _ = fit_likelihood(lik_data, grid_v, inertia=inertia, rate=rate, threshold=threshold,
+                                      window=window, opts=opts, m=m)
+            raw = again if again.nll < raw.nll else raw
     except AnalysisError as err:
         notes.append(f"friction likelihood: {err}; friction.* from the binned fit")
         return FrictionPoint(fb, None, None, 1, None, ("fit_failed", str(err)), tuple(notes), fb_err)
@@ -219,11 +248,16 @@ def friction_point(bins: VelocityBins, grid_v: np.ndarray, lik_data: LikelihoodD
         notes.append(f"friction likelihood: grid step {raw.step:.3g} rad ({m} x friction_grid_step: the estimator "
                      "smooths over several steps at the 90th-percentile velocity)")
     lik, bc = raw, None
-    if bias_corrector is not None and bootstrap_analyse is not None and landscape_law in (None, "ou"):
+    ridge = raw.a * raw.angle_span < MIN_FIT_CORRELATION_ANGLES
+    if ridge and bias_corrector is not None:
+        notes.append(f"friction likelihood: no bias correction (the fit ran to the a -> 0 ridge: a = {raw.a:.3g} 1/rad "
+                     f"over {raw.angle_span:.3g} rad)")
+    if bias_corrector is not None and bootstrap_analyse is not None and landscape_law in (None, "ou") and not ridge:
         start = {k: float(getattr(raw, k)) for k in (*CORRECTED, "noise_std")}
+        ranges = fit_ranges(lik_data, raw, m, opts.friction_max_points)
         try:
             bc = bias_corrector(raw, duration, lambda chunks: bootstrap_analyse(chunks, m, bias_corrector.factor,
-                                                                                start))
+                                                                                start), ranges)
             c = bc.corrected
             lik = replace(raw, tau0=c["tau0"], gamma=c["gamma"], omega0=c["omega0"], D=c["D"], a=c["a"])
         except AnalysisError as err:
@@ -284,10 +318,13 @@ class FrictionResult:
         out["friction.likelihood.bootstrap.seed"] = bc.seed if bc else None
         out["friction.likelihood.bootstrap.factor"] = bc.factor if bc else nan
         out["friction.likelihood.bootstrap.duration"] = bc.duration if bc else nan
+        # diagnostics of the correction (no uncertainty of their own): only beside a resolved corrected estimate
         for k in CORRECTED:
-            out[f"friction.likelihood.uncorrected.{k}"] = bc.fitted[k] if bc else (getattr(lk, k) if lk else nan)
-            out[f"friction.likelihood.bootstrap.{k}"] = bc.bootstrap[k] if bc else nan
-            out[f"friction.likelihood.bootstrap_truth.{k}"] = bc.bootstrap_truth[k] if bc else nan
+            est = self.friction[k] if k in _KEYS else self.likelihood[k]
+            on = est.resolved and self.method == "likelihood"
+            out[f"friction.likelihood.uncorrected.{k}"] = (bc.fitted[k] if bc else est.value) if on else nan
+            out[f"friction.likelihood.bootstrap.{k}"] = bc.bootstrap[k] if bc and on else nan
+            out[f"friction.likelihood.bootstrap_truth.{k}"] = bc.bootstrap_truth[k] if bc and on else nan
         return out
 
 
@@ -350,8 +387,10 @@ def _binned(fb: FrictionFit | None, fb_err: str | None, bins: VelocityBins, base
 
 
 def _gate_likelihood(lik: LikelihoodFit, plan: BlockPlan, vmax: float, landscape_law: str | None,
-                     friction_law: str | None) -> tuple[dict[str, Estimate], dict[str, Estimate]]:
-    """The likelihood's friction and landscape estimates with their gates."""
+                     friction_law: str | None, ranges: FitRanges | None = None
+                     ) -> tuple[dict[str, Estimate], dict[str, Estimate]]:
+    """The likelihood's friction and landscape estimates with their gates (``ranges``: the physical ranges of
+    the record, a value outside them is ``at_bound``)."""
     e = lik.errors
     fr = {"tau0": interval_from_err(lik.tau0, e["tau0"], plan),
           "gamma": interval_from_err(lik.gamma, e["gamma"], plan),
@@ -369,6 +408,10 @@ def _gate_likelihood(lik: LikelihoodFit, plan: BlockPlan, vmax: float, landscape
         land[k] = land[k].gate(math.isfinite(err) and err <= MAX_RELATIVE_ERROR * val, "at_bound",
                                f"likelihood fit {k} = {val:.3g} +- {err:.3g}: consistent with 0 (the bound), "
                                "not a measurement")
+    if ranges is not None:
+        for k, why in ranges.violations({k: float(getattr(lik, k)) for k in CORRECTED}).items():
+            part = fr if k in fr else land
+            part[k] = part[k].gate(False, "at_bound", f"likelihood fit outside the record's physical range: {why}")
     # a strength driven to zero against the other: the landscape's std sqrt(D/a) against the noise, the noise
     # against the landscape's innovation per grid step sqrt(2 D h)
     land_sd, innov = math.sqrt(lik.D / lik.a), math.sqrt(2 * lik.D * lik.step)
@@ -381,6 +424,12 @@ def _gate_likelihood(lik: LikelihoodFit, plan: BlockPlan, vmax: float, landscape
         why = (f"likelihood fit: the estimator noise {lik.noise_std:.3g} N m is below {MIN_STRENGTH_RATIO:g} x the "
                f"landscape's innovation per grid step {innov:.3g} N m: driven to its bound 0")
         land["noise_std"] = land["noise_std"].gate(False, "at_bound", why)
+    if lik.a * lik.angle_span < MIN_FIT_CORRELATION_ANGLES:
+        why = (f"the likelihood fit ran to the a -> 0 ridge (a = {lik.a:.3g} 1/rad: fewer than "
+               f"{MIN_FIT_CORRELATION_ANGLES:g} correlation angles in its {lik.angle_span:.3g} rad; tau0 "
+               f"{lik.tau0:.4g} N m trades against the landscape's level): a bound, not a measurement")
+        fr = {k: Estimate.unresolved("at_bound", why, raw=getattr(lik, k)) for k in _KEYS}
+        land = {k: Estimate.unresolved("at_bound", why, raw=getattr(lik, k)) for k in ("D", "a", "noise_std")}
     if landscape_law is not None and landscape_law not in ("ou", "none"):
         why = (f"the likelihood models an OU landscape, the record's scene has landscape law {landscape_law!r}: "
                f"its fit (tau0 {lik.tau0:.4g} N m, gamma {lik.gamma:.4g} N m s/rad, omega0 {lik.omega0:.4g} rad/s, "
@@ -432,16 +481,18 @@ def run_friction(point: FrictionPoint, bins: VelocityBins, base: BaseBlockSums, 
         ftau, fv, fphi = _thin(lik_data, point.m, opts.friction_max_points)
         raw = likelihood_errors(raw, ftau, fv, inertia=inertia, block_index=plan.index(fphi))
         bc = point.bias_correction
-        scale = {k: (bc.corrected[k] / bc.fitted[k]) if log else 1.0 for k, log in CORRECTED.items()} if bc else {}
-        lik = replace(lik, errors={k: v * scale.get(k, 1.0) for k, v in raw.errors.items()},
-                      hessian_errors=raw.hessian_errors, err_method=raw.err_method)
-    fr, land = _gate_likelihood(lik, plan, vmax, landscape_law, friction_law)
+        lik = replace(lik, errors=bc.combine(raw.errors) if bc else raw.errors, hessian_errors=raw.hessian_errors,
+                      err_method=raw.err_method)
+    ranges = fit_ranges(lik_data, lik, point.m, opts.friction_max_points)
+    fr, land = _gate_likelihood(lik, plan, vmax, landscape_law, friction_law, ranges)
     return FrictionResult(fr, "likelihood", binned, land, point.binned_fit, lik, tau_d, point.bias_correction,
                           tuple(notes))
 
 
 def _start(fb: FrictionFit | None) -> dict[str, float] | None:
-    if fb is None:
+    """The binned fit as the likelihood's start, unless its omega0 is at a bound (an absurd start leads the
+    simplex to the a -> 0 ridge); None: the likelihood's own start from the data."""
+    if fb is None or not fb.omega0_resolved:
         return None
     return {"tau0": fb.tau0, "gamma": max(fb.gamma, 1e-6), "omega0": fb.omega0}
 

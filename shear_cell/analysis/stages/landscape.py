@@ -111,8 +111,12 @@ class LandscapeResult:
         return LandscapeResult(e, e, e, e, None, None, None, (reason,))
 
 
-def _fit(c: np.ndarray, step: float, n: int, k_max: float) -> SpectrumFit:
-    return fit_ou_spectrum(lag_window_spectrum(c, step=step, n_total=n), k_max=k_max)
+def _fit(c: np.ndarray, step: float, n: int, k_max: float, start: tuple[float, float] | None = None) -> SpectrumFit:
+    return fit_ou_spectrum(lag_window_spectrum(c, step=step, n_total=n), k_max=k_max, start=start)
+
+
+#: values (replicates x lags) of the replicates' autocovariances held at once (memory bound, 8 bytes each)
+REPLICATE_BATCH_VALUES = 1 << 20
 
 
 def spectrum_estimates(tau_s: np.ndarray, step: float, plan: BlockPlan, *, nperseg: int,
@@ -131,13 +135,16 @@ def spectrum_estimates(tau_s: np.ndarray, step: float, plan: BlockPlan, *, npers
     reps = np.full((plan.replicates, 3), np.nan)
     if plan.resolved:
         ls = lag_sums(tau_s, plan, nlag - 1, mean_terms=False)
-        for i, w in enumerate(plan.weights):
-            c = np.nan_to_num(ls.autocovariance(w))
-            try:
-                f = _fit(c, step, n, k_max)
-            except (AnalysisError, ValueError):
-                continue
-            reps[i] = (f.D, f.a, math.sqrt(max(c[0], 0.0)))
+        # replicates' autocovariances a batch of rows at a time: (rows, nlag) arrays, bounded whatever the length
+        rows = max(1, REPLICATE_BATCH_VALUES // max(nlag, 1))
+        for lo in range(0, plan.replicates, rows):
+            cs = np.nan_to_num(ls.autocovariances(plan.weights[lo:lo + rows]))
+            for i, c in enumerate(cs, start=lo):
+                try:
+                    f = _fit(c, step, n, k_max, start=(sp.D, sp.a) if sp.resolved else None)
+                except (AnalysisError, ValueError):
+                    continue
+                reps[i] = (f.D, f.a, math.sqrt(max(c[0], 0.0)))
     D = interval(sp.D, reps[:, 0], plan, positive=True)
     if sp.resolved:
         a = interval(sp.a, reps[:, 1], plan, positive=True)

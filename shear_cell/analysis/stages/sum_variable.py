@@ -109,9 +109,10 @@ def run_sum_variable(x: np.ndarray, step: float, plan: BlockPlan, corr: Correlat
     meas = np.empty((plan.replicates, Ms.size))
     kotz = np.empty((plan.replicates, Ms.size))
     phis = corr.phi_c_replicates
-    for i, w in enumerate(plan.weights):
-        c = ls.autocovariance(w)[: int(Ms[-1])]
-        m = ls.replicate_mean(w)
+    cs = ls.autocovariances(plan.weights, int(Ms[-1]))
+    ms = ls.replicate_means(plan.weights)
+    for i in range(plan.replicates):
+        c, m = cs[i], float(ms[i])
         meas[i] = m * m / _var_zm(c, Ms)
         pc = float(phis[i]) if phis.size > i else float("nan")
         r1 = m * m / c[0]

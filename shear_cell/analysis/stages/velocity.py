@@ -7,14 +7,21 @@ mean speed by (s_end - s_start) / window: the windows start and end where
 the stretch is statistically alike, and the error is the spread of that
 difference (``stretch_bound``), whatever the correlation of the slips:
 
-- stick-slip (at least ``min_events`` slips): from the first to the last
+- stick-slip (at least ``min_events`` slips): from the second to the last
   slip start; the stretch there is (tau_start + I phi'') / kappa, its
-  difference has standard deviation sqrt(2) std(tau_start) / kappa;
+  difference has standard deviation sqrt(2) std(tau_start) / kappa. The
+  first slip start is left out: in a record that starts from rest it
+  detaches from the initial position, whose static threshold is the
+  landscape at an arbitrary angle (sd sqrt(D/a)), not from a stick the
+  dynamics selected like every later one (their tau_start has another mean
+  and a smaller spread);
 - otherwise: from the first grid angle where the stretch reaches its median
   (after the spring has loaded) to the end; error std(stretch) / window.
 
 ``velocity.moving_fraction`` (the fraction of samples with v above the slip
-threshold) is block-bootstrapped over plate-angle blocks (time in each block).
+threshold) is block-bootstrapped over plate-angle blocks (time in each block);
+the value is the ratio of the same block sums (the samples the blocks hold),
+so that value and replicates are one estimator.
 """
 from __future__ import annotations
 
@@ -60,11 +67,11 @@ def mean_velocity(grid: AngleSeries, events: SlipEvents, *, kappa: float, confid
                   min_events: int) -> Estimate:
     """Mean plate velocity (rad/s) between statistically alike stretches (module docstring)."""
     z = float(stats.norm.ppf(0.5 + confidence / 2))
-    if len(events) >= max(min_events, 2):
-        dt = float(events.t_start[-1] - events.t_start[0])
+    if len(events) >= max(min_events, 3):
+        dt = float(events.t_start[-1] - events.t_start[1])
         if dt > 0:
-            v = float(events.phi_start[-1] - events.phi_start[0]) / dt
-            err = math.sqrt(2.0) * float(np.std(events.tau_start)) / kappa / dt
+            v = float(events.phi_start[-1] - events.phi_start[1]) / dt
+            err = math.sqrt(2.0) * float(np.std(events.tau_start[1:])) / kappa / dt
             return Estimate.make(v, err, (v - z * err, v + z * err), "stretch_bound")
     if len(grid) < 2:
         return Estimate.unresolved("no_data", f"{len(grid)} grid points: no mean velocity")
@@ -86,5 +93,10 @@ def run_velocity(pdf: VelocityPDF | None, grid: AngleSeries, events: SlipEvents,
     blk = plan.index(base.centres())
     tot = np.bincount(blk, base.samples, minlength=plan.count)
     mov = np.bincount(blk, base.moving, minlength=plan.count)
-    reps = (plan.weights @ mov) / (plan.weights @ tot) if plan.resolved else np.empty(0)
-    return VelocityResult(pdf, mean, interval(pdf.moving_fraction, reps, plan))
+    reps = np.empty(0)
+    value = pdf.moving_fraction
+    if plan.resolved and tot.sum() > 0:
+        value = float(mov.sum() / tot.sum())
+        with np.errstate(invalid="ignore", divide="ignore"):
+            reps = (plan.weights @ mov) / (plan.weights @ tot)
+    return VelocityResult(pdf, mean, interval(value, reps, plan))
