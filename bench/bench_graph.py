@@ -25,9 +25,16 @@ prints its ``time.process_time()`` at exit). R = 0 means "as fast as the
 graph keeps up"; a fixed R above what the graph sustains is met as far as
 possible (achieved < R), never by dropping messages.
 
+Beside every R = 0 run (alternating) it runs the ceiling of rclpy for the
+same message pattern, ``bench/graph_chain.py`` (five processes passing the
+same topics at the same rates, sizes and QoS, with the same batching and
+flow control, but no work), and reports the ratio of the two zero-loss
+real-time factors (issue 11 target 5: ceiling / graph <= 1.5;
+``--no-chain`` skips it).
+
 ``--root DIR`` runs the nodes from another source tree (a copy of
 ``shear_cell/``, ``config/`` and ``msg_docs/``), to compare two versions
-under the same load, e.g. ``--root /tmp/baseline --root .``; the runs are
+under the same load, e.g. ``--root ../baseline --root .``; the runs are
 interleaved (A, B, A, B per factor) with ``--repeat``. The machine's load
 average is printed with each row: the graph shares the cores with whatever
 else runs, so compare only rows measured together. Runs with loss keep their
@@ -39,6 +46,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import re
 import shutil
@@ -148,6 +156,82 @@ def run_once(root: Path, factor: float, duration: float, scene_args: list[str], 
     return row
 
 
+def pairwise(chains: list[dict[str, object]], graphs: list[dict[str, object]]) -> list[float]:
+    """Ceiling / graph of each chain run and the graph run measured right after it (both zero-loss)."""
+    return [float(c["achieved"]) / float(g["achieved"])  # type: ignore[arg-type]
+            for c, g in zip(chains, graphs, strict=False)
+            if c["ok"] and g["ok"] and "achieved" in c and "achieved" in g and float(g["achieved"]) > 0]  # type: ignore[arg-type]
+
+
+def ceiling_note(chains: list[dict[str, object]], graphs: list[dict[str, object]]) -> str:
+    """How the ceiling was measured in this run (the targets table's note)."""
+    pairs = pairwise(chains, graphs)
+    loads = [float(r["load"]) for r in chains + graphs]  # type: ignore[arg-type]
+    spread = (f"; pairwise {min(pairs):.2f}-{max(pairs):.2f} over {len(pairs)} pairs" if pairs else "")
+    return ("ceiling: bench/graph_chain.py (same topics, rates, sizes, QoS, batching, flow control; no work), "
+            f"side by side with the graph, alternating{spread}"
+            + (f", load average {min(loads):.1f}-{max(loads):.1f}" if loads else ""))
+
+
+def ceiling_text(ceiling: float, graph: float, ratio: float, chains: list[dict[str, object]],
+                 pairs: list[float] | None = None) -> str:
+    """The paragraph on issue 11 target 5."""
+    if not chains:
+        return "The rclpy ceiling was not measured in this run (it runs beside each R = 0 run)."
+    return (f"The rclpy ceiling for this message pattern: `bench/graph_chain.py`, five processes passing the "
+            f"same topics at the same rates, sizes and QoS, with the same batching (polled takes every 5 ms, "
+            f"raw publishing) and the same flow control (max_lead 0.8 s, steps 0.05-0.2 s), but no work at "
+            f"all (every message serialized before the run). Median zero-loss R: chain {ceiling:.2f}x, graph "
+            f"{graph:.2f}x; ceiling / graph = {ratio:.2f} (target <= 1.5: "
+            f"{'met' if ratio <= 1.5 else 'NOT met'}). Both are measured side by side, alternating"
+            + (f"; the ratio of each pair: {', '.join(f'{r:.2f}' for r in pairs)}." if pairs else "."))
+
+
+CHAIN_ROLES = ("recorder", "statistics", "torque_estimator", "encoder", "source")
+"""Processes of the bare chain (bench/graph_chain.py), consumers first."""
+
+
+def _median(values: list[object]) -> float:
+    got = [float(v) for v in values if isinstance(v, (int, float))]
+    return float(np.median(got)) if got else float("nan")
+
+
+def run_chain(duration: float, work: Path, domain: int) -> dict[str, object]:
+    """One run of the bare raw publisher/subscriber chain (the rclpy ceiling); returns its row."""
+    env = dict(os.environ, ROS_DOMAIN_ID=str(domain), ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST",
+               ROS_LOG_DIR=str(work / "ros_log"), PYTHONUNBUFFERED="1")
+    env["PYTHONPATH"] = os.pathsep.join([str(ROOT)] + [p for p in [env.get("PYTHONPATH")] if p])
+    load = os.getloadavg()[0]
+    t0 = time.monotonic()
+    procs = {role: subprocess.Popen([sys.executable, str(ROOT / "bench" / "graph_chain.py"), role, "--duration",
+                                     str(duration)], env=env, cwd=work, text=True, stdout=subprocess.PIPE,
+                                    stderr=subprocess.STDOUT) for role in CHAIN_ROLES}
+    outs: dict[str, str] = {}
+    end = time.monotonic() + 120.0 + 10.0 * duration
+    for role, proc in procs.items():
+        try:
+            outs[role] = proc.communicate(timeout=max(end - time.monotonic(), 1.0))[0]
+        except subprocess.TimeoutExpired:
+            proc.kill()
+            outs[role] = proc.communicate()[0] + f"\n(killed: no exit within {120.0 + 10.0 * duration:.0f} s)"
+    row: dict[str, object] = {"root": "bare rclpy chain", "requested": 0.0, "load": load,
+                              "wall_total": time.monotonic() - t0,
+                              "rc": max(abs(p.returncode) for p in procs.values())}
+    m = re.search(r"chain: achieved rtf ([0-9.]+)", outs["source"])
+    if m:
+        row["achieved"] = float(m.group(1))
+    cpu = {}
+    for role, out in outs.items():
+        c = re.search(rf"^{role}: ([0-9.]+) s of CPU time", out, re.MULTILINE)
+        if c:
+            cpu[role] = float(c.group(1))
+    row["cpu"] = cpu
+    row["ok"] = row["rc"] == 0 and m is not None
+    if not row["ok"]:
+        row["problems"] = [f"chain {role}: {out[-1500:]}" for role, out in outs.items()]
+    return row
+
+
 def fmt(row: dict[str, object], label: str) -> str:
     cpu = row.get("cpu") or {}
     cpu_txt = " ".join(f"{k[:5]}={v:.1f}" for k, v in cpu.items())  # type: ignore[union-attr]
@@ -221,6 +305,8 @@ def main() -> int:
     ap.add_argument("--keep-failed", type=Path, default=Path(tempfile.gettempdir()) / "bench_graph_failed",
                     help="copy bags and logs of runs with loss here")
     ap.add_argument("--json", type=Path, default=ROOT / "bench" / "out" / "bench_graph.json")
+    ap.add_argument("--no-chain", action="store_true",
+                    help="skip the bare rclpy chain (the ceiling) that runs beside every R = 0 run")
     args = ap.parse_args()
     duration = args.duration or (1.0 if args.smoke else 10.0)
     factors = args.factors if args.factors is not None else ([] if args.smoke else [0.0, 1.0, 5.0])
@@ -232,10 +318,17 @@ def main() -> int:
     for label, rate, checked in decode:
         print(f"  {label}: {rate:,.0f} msg/s ({checked} decoded)")
     rows = []
+    chains: list[dict[str, object]] = []
     print(f"{duration:g} s simulated per run; {os.cpu_count()} cores; roots {[str(r) for r in roots]}")
     with tempfile.TemporaryDirectory(prefix="bench_graph_") as tmp:
         for factor in factors:
             for _ in range(args.repeat):
+                if factor == 0 and not args.no_chain:   # the ceiling, side by side with each R = 0 run
+                    chain = run_chain(duration, Path(tmp), args.domain_id)
+                    chains.append(chain)
+                    print(fmt(chain, "chain"), flush=True)
+                    for p in chain.get("problems", []):  # type: ignore[union-attr]
+                        print(f"{'':12s}{p}")
                 for root in roots:
                     row = run_once(root, factor, duration, scene_args, args.param, Path(tmp),
                                    args.domain_id, args.keep_failed)
@@ -243,9 +336,17 @@ def main() -> int:
                     print(fmt(row, root.name), flush=True)
                     for p in row.get("problems", []):  # type: ignore[union-attr]
                         print(f"{'':12s}{p}")
+    ceiling = _median([c.get("achieved") for c in chains if c["ok"]])
+    graph_rows = [r for r in rows if r["requested"] == 0 and Path(str(r["root"])) == roots[-1]]
+    graph_r0 = _median([r.get("achieved") for r in graph_rows if r["ok"]])
+    ratio = ceiling / graph_r0 if ceiling and graph_r0 else float("nan")
+    if chains:
+        print(f"rclpy ceiling (bare chain) {ceiling:.2f}x, graph {graph_r0:.2f}x: ceiling / graph = {ratio:.2f} "
+              f"(target <= 1.5); {ceiling_note(chains, graph_rows)}")
     if not args.smoke:
         args.json.parent.mkdir(parents=True, exist_ok=True)
-        args.json.write_text(json.dumps({"graph": rows, "decode": decode}, indent=1, default=str))
+        args.json.write_text(json.dumps({"graph": rows, "chain": chains, "decode": decode, "ratio": ratio},
+                                        indent=1, default=str))
         print(f"wrote {args.json}")
     own_rate = decode[0][1]
     intro = (f"Node graph: `shear-cell bringup` (six node processes, 1 kHz ground truth and encoder) for "
@@ -263,15 +364,18 @@ def main() -> int:
                           [(Path(str(r["root"])).name, r["requested"], r.get("achieved", float("nan")),
                             "none" if r["ok"] else "LOSS", r.get("stalls", "?"),
                             sum(r.get("cpu", {}).values()) if r.get("cpu") else float("nan"),  # type: ignore[union-attr]
-                            r["load"]) for r in rows]),
+                            r["load"]) for r in chains + rows]),
+        ceiling_text(ceiling, graph_r0, ratio, chains, pairwise(chains, graph_rows)),
         decode_intro,
         benchlib.md_table(["path", "messages/s", "/ own template"],
                           [(label, rate, rate / own_rate) for label, rate, _ in decode]),
     ])
+    measured = (f"ceiling {ceiling:.2f}x / graph {graph_r0:.2f}x = {ratio:.2f}" if math.isfinite(ratio)
+                else "not measured")
     targets = [benchlib.Target(11, 5, "node graph at 1 kHz within 1.5x of the rclpy ceiling",
-                               "within 1.5x of the rclpy ceiling", "not measured", None,
-                               "the bare raw publisher/subscriber chain (the ceiling) is not built yet; "
-                               "the achieved factors above are the graph's own")]
+                               "zero-loss R of the bare chain / R of the graph <= 1.5", measured,
+                               bool(ratio <= 1.5) if math.isfinite(ratio) else None,
+                               ceiling_note(chains, graph_rows))]
     benchlib.write_section(args.report, __file__, "Node graph (bench_graph)", body, targets=targets)
     return 0 if all(r["ok"] for r in rows) else 1
 

@@ -3,6 +3,8 @@
   ros__parameters:
     path: ""                   # bag directory (must not exist); "" = ./shear_cell_<UTC time>
     storage: mcap              # mcap | sqlite3
+    compression: auto          # auto (zstd for mcap, none for sqlite3) | zstd | lz4 | none
+    flush_period: 0.5          # s of wall time: a SIGKILL of the recorder loses at most about this much
     topics: [""]               # [""] = every topic of msg_docs/topics.yaml
     batch: 300                 # messages per bulk write
     write_period: 0.02         # s of wall time: a smaller buffer is written at least this often

@@ -13,10 +13,18 @@ spaces. plate_sim owns the cell's /clock; under a ``namespace`` every node
 remaps /clock into it, so two cells launched side by side keep their own
 time. With ``duration`` > 0 plate_sim exits at that simulated time once the
 graph is idle; when any node exits (plate_sim at the end, or a node that
-dies) the launch shuts the whole graph down (SIGINT; the recorder drains
-its input and finalizes the bag).
+dies) the launch shuts the whole graph down (SIGINT to every node at once;
+each drains its input until its producers have exited, so the estimator's
+last samples still reach the recorder, which then finalizes the bag).
+Every parameter is checked against the nodes' tables before any node
+starts (``shear_cell.nodes.tables.check_launches``), and each node gets the
+launch process's pid in ``$SHEAR_CELL_PARENT_PID``: should ``ros2 launch``
+be killed (even with SIGKILL), the nodes stop by themselves, the recorder
+finalizing its bag.
 """
 from __future__ import annotations
+
+import os
 
 from launch.actions import DeclareLaunchArgument, EmitEvent, OpaqueFunction, RegisterEventHandler
 from launch.event_handlers import OnProcessExit
@@ -26,6 +34,8 @@ from launch_ros.actions import Node
 
 from launch import LaunchDescription
 from shear_cell.graph import Experiment, plan
+from shear_cell.nodes.stopping import PARENT_ENV
+from shear_cell.nodes.tables import check_launches
 from shear_cell.share import share_path
 
 ARGUMENTS = {
@@ -55,11 +65,12 @@ def _nodes(context: object) -> list[object]:
     values = {k: LaunchConfiguration(k).perform(context) for k in ARGUMENTS}
     config = share_path("config")
     actions: list[object] = []
-    for launch in plan(experiment(values)):
+    for launch in check_launches(plan(experiment(values)), config):
         node = Node(package="shear_cell", executable=launch.name, name=launch.name,
                     namespace="" if launch.namespace == "/" else launch.namespace, output="screen",
                     parameters=[str(config / launch.config), launch.parameter_dict()],
-                    remappings=list(launch.remaps), sigterm_timeout="30")
+                    remappings=list(launch.remaps), sigterm_timeout="30",
+                    additional_env={PARENT_ENV: str(os.getpid())})
         actions.append(node)
         # any node exiting (plate_sim at the end of the run, or a node that died) stops the graph
         actions.append(RegisterEventHandler(OnProcessExit(

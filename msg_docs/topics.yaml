@@ -14,6 +14,11 @@
 # QoS profiles used below:
 #   reliable_deep:  RELIABLE, VOLATILE, KEEP_LAST depth 1000
 #   latched:        RELIABLE, TRANSIENT_LOCAL, KEEP_LAST depth 1
+#   reports:        RELIABLE, TRANSIENT_LOCAL, KEEP_LAST depth 100 (the readers of a
+#                   latched topic many nodes write: on joining they get each writer's
+#                   latest; reports of several writers arriving together all stay
+#                   in the reader's history until taken, where depth 1 kept only
+#                   the newest of them)
 #   clock:          RELIABLE, VOLATILE, KEEP_LAST depth 100
 #   diagnostics:    RELIABLE, VOLATILE, KEEP_LAST depth 100
 #   time_source:    BEST_EFFORT, VOLATILE, KEEP_LAST depth 1 (what rclpy's
@@ -25,6 +30,7 @@
 qos_profiles:
   reliable_deep: {reliability: reliable, durability: volatile, history: keep_last, depth: 1000}
   latched: {reliability: reliable, durability: transient_local, history: keep_last, depth: 1}
+  reports: {reliability: reliable, durability: transient_local, history: keep_last, depth: 100}
   clock: {reliability: reliable, durability: volatile, history: keep_last, depth: 100}
   diagnostics: {reliability: reliable, durability: volatile, history: keep_last, depth: 100}
   time_source: {reliability: best_effort, durability: volatile, history: keep_last, depth: 1}
@@ -174,20 +180,21 @@ topics:
   shear_cell/progress:
     type: std_msgs/msg/Header
     qos: latched
+    subscriber_qos: [reports]
     rate: "at most 1 / progress_period (default 100 Hz) of wall time per node, when it changes, and at least every 0.5 s (heartbeat)"
     producers: [motor, encoder, torque_estimator, statistics, recorder]
     consumers: [plate_sim, recorder]
     frame: null
     fields:
       frame_id: "fully qualified name of the reporting node (e.g. /cell2/encoder)"
-      stamp: "simulated time (s) up to which the node has processed all its input (motor: its clock); -1 s = ready (every endpoint matched), nothing processed yet. plate_sim never runs more than max_lead ahead of the slowest node (flow control: no queue overflows at any real_time_factor); a node silent for plate_sim's peer_timeout is lost (supervision)"
+      stamp: "simulated time (s) up to which the node has processed all its input (motor: its clock); -1 s = ready (every endpoint matched), nothing processed yet. plate_sim never runs more than max_lead ahead of the slowest node (flow control: no queue overflows at any real_time_factor); a node silent for plate_sim's peer_timeout is lost (supervision); the recorder reports what it has taken from its readers (written to the bag within write_period)"
 
   /diagnostics:
     type: diagnostic_msgs/msg/DiagnosticArray
     qos: diagnostics
-    rate: "1 Hz of wall time per node"
+    rate: "1 Hz of wall time per node, and at once when the recorder stops recording (disk full)"
     producers: [motor, plate_sim, encoder, torque_estimator, statistics, recorder]
     consumers: [recorder]
     frame: null
     fields:
-      status: "one DiagnosticStatus per node: level, name = fully qualified node name, values = rates (Hz), message counts, drops, unusable input per reason, last error; plate_sim adds one status per lost peer (name = the peer's, level STALE while it is still listed on the ROS graph, ERROR once gone)"
+      status: "one DiagnosticStatus per node: level, name = fully qualified node name, values = rates (Hz), message counts, drops, unusable input per reason, last error; plate_sim adds one status per lost peer (name = the peer's, level STALE while it is still listed on the ROS graph, ERROR once gone); a recorder that cannot write (disk full, file size limit) publishes ERROR with the reason and what the bag kept as message, value recording = stopped, then exits (code 4)"

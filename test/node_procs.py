@@ -1,5 +1,5 @@
 """Helpers of the node tests: node processes as ``ros2 run`` starts them, a private ROS domain,
-and a probe node in the test process.
+a probe node in the test process, and the process table (children, liveness, memory).
 
 ``ros2 run shear_cell <exe>`` execs ``<prefix>/lib/shear_cell/<exe>``: the tests run those
 executables of the colcon install tree (``python -m shear_cell.nodes.<exe>`` when there is
@@ -136,3 +136,69 @@ class Probe:
     def close(self) -> None:
         self.node.destroy_node()
         self.ctx.try_shutdown()
+
+
+NODE_NAMES = ("motor", "plate_sim", "encoder", "torque_estimator", "statistics", "recorder")
+
+
+def children(parent: int) -> dict[str, int]:
+    """Node processes whose parent is ``parent`` (e.g. a bringup): node name -> pid."""
+    out: dict[str, int] = {}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            if int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1]) != parent:
+                continue
+            words = [w.decode(errors="replace") for w in (entry / "cmdline").read_bytes().split(b"\0") if w]
+        except (OSError, ValueError, IndexError):
+            continue
+        for word in words[:3]:
+            name = word.rsplit("/", 1)[-1].rsplit(".", 1)[-1]
+            if name in NODE_NAMES:
+                out[name] = int(entry.name)
+                break
+    return out
+
+
+def alive(pid: int) -> bool:
+    """The process exists and is not a zombie."""
+    try:
+        state = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    except (OSError, IndexError):
+        return False
+    return state != "Z"
+
+
+def rss_mb(pid: int) -> float | None:
+    """Resident memory (VmRSS) of a process in MB (2**20 bytes); None when it is gone."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    except (OSError, ValueError):
+        return None
+    return None
+
+
+def bringup_env(tmp: Path) -> dict[str, str]:
+    """Environment of a ``shear-cell bringup`` subprocess running this checkout."""
+    env = dict(os.environ)
+    env.update(ROS_AUTOMATIC_DISCOVERY_RANGE="LOCALHOST", ROS_LOG_DIR=str(tmp / "ros_log"),
+               PYTHONPATH=os.pathsep.join([str(ROOT)] + [p for p in [env.get("PYTHONPATH")] if p]))
+    return env
+
+
+def free_domain(first: int, last: int) -> int:
+    """A ROS_DOMAIN_ID in [first, last] whose bringup lock (root namespace) nobody holds now
+    (released again: pass it to ``bringup --domain-id``, which takes it)."""
+    start = first + os.getpid() % (last - first + 1)
+    for i in range(last - first + 1):
+        dom = first + (start - first + i) % (last - first + 1)
+        with open(f"/tmp/shear_cell_bringup_domain_{dom}_root.lock", "w") as fh:
+            try:
+                fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+            except OSError:
+                continue
+            return dom
+    raise RuntimeError("no free ROS domain id")

@@ -2,9 +2,9 @@
 
 One real-time run (R = 1, 1 kHz ground truth and encoder) serves most tests: during it
 the test joins the domain, waits for 2 s of simulated time and changes the motor speed
-live (a bad value first: refused with a reason). A second run at R = 0 (as fast as the
-graph keeps up, sqlite3 storage) checks zero loss at the highest rate the graph reaches, a
-third checks it at the highest fixed factor claimed (CLAIMED_RTF).
+live (a bad value first: refused with a reason). A second run checks zero loss at the highest
+fixed factor claimed (CLAIMED_RTF); zero loss as fast as the graph keeps up (R = 0, sqlite3
+storage) is test_soak.py's (60 s of simulated time).
 Expectations are independent of the nodes: the offline Simulator replaying the recorded
 command history, the offline estimator / event detector on the recorded streams,
 closed-form stamp grids.
@@ -92,7 +92,19 @@ class Probe:
 
 
 @pytest.fixture(scope="module")
-def live_run(tmp_path_factory):
+def fixed_started(tmp_path_factory):
+    """The fixed-R run (:func:`fixed_run`), started first: it runs side by side with the live run."""
+    tmp = tmp_path_factory.mktemp("bringup_fixed")
+    domain = 60 + os.getpid() % 10
+    proc = _bringup(tmp, domain, "--duration", str(DURATION), "--real-time-factor", str(CLAIMED_RTF))
+    yield tmp, proc
+    if proc.poll() is None:
+        proc.kill()
+        proc.communicate()
+
+
+@pytest.fixture(scope="module")
+def live_run(tmp_path_factory, fixed_started):
     tmp = tmp_path_factory.mktemp("bringup_rt")
     domain = 70 + os.getpid() % 10
     proc = _bringup(tmp, domain, "--duration", str(DURATION), "--real-time-factor", "1")
@@ -178,7 +190,7 @@ def _contiguous(t_ns: np.ndarray, period_ns: int) -> bool:
     return bool(np.all(np.diff(t_ns) == period_ns))
 
 
-@pytest.mark.parametrize("run", ["live_run", "fast_run", "fixed_run"])
+@pytest.mark.parametrize("run", ["live_run", "fixed_run"])
 def test_zero_message_loss(run, request):
     res = request.getfixturevalue(run)
     assert res["rc"] == 0, res["out"]
@@ -310,23 +322,10 @@ def test_every_node_reported_diagnostics_without_drops(live_run):
 
 
 @pytest.fixture(scope="module")
-def fast_run(tmp_path_factory):
-    tmp = tmp_path_factory.mktemp("bringup_fast")
-    domain = 80 + os.getpid() % 10
-    proc = _bringup(tmp, domain, "--duration", str(DURATION), "--real-time-factor", "0",
-                    "--storage", "sqlite3")
-    out, _ = proc.communicate(timeout=300)
-    print(out)
-    return {"bag": tmp / "bag", "rc": proc.returncode, "out": out}
-
-
-@pytest.fixture(scope="module")
-def fixed_run(tmp_path_factory):
+def fixed_run(fixed_started):
     """The highest fixed real-time factor claimed (bench/bench_graph.py measures what it
     achieves; here only the zero loss is asserted, speed is no test's business)."""
-    tmp = tmp_path_factory.mktemp("bringup_fixed")
-    domain = 60 + os.getpid() % 10
-    proc = _bringup(tmp, domain, "--duration", str(DURATION), "--real-time-factor", str(CLAIMED_RTF))
+    tmp, proc = fixed_started
     out, _ = proc.communicate(timeout=300)
     print(out)
     return {"bag": tmp / "bag", "rc": proc.returncode, "out": out}

@@ -108,7 +108,10 @@ def foreign(tmp_path_factory):
                     bad["missing"].append(JointState(name=["plate_joint"], position=[0.0], header=msg.header))
                     pub.publish(bad["missing"][-1])
                 if k % 100 == 99:
-                    probe.spin(0.02)            # about 4x real time: well inside the reader queues
+                    probe.spin(0.02)            # about 4x real time, but a driver with no flow control
+                    # must stay inside the reader queue (depth 1000) also on a loaded machine: let the
+                    # estimator catch up when it is more than half a queue behind
+                    probe.spin_until(lambda k=k: len(got["tau"]) >= k - W // 2 - 500, 30)
             assert probe.spin_until(lambda: len(got["tau"]) >= n - W // 2, 60), len(got["tau"])
             probe.spin_until(lambda: False, 1.5)              # a /diagnostics after the last message
             assert nodes.stop("torque_estimator") == 0       # publishes the last window // 2

@@ -17,6 +17,7 @@ import time
 from pathlib import Path
 
 import pytest
+from node_procs import private_domain
 
 from shear_cell.graph import NODE_NAMES
 from shear_cell.recording import topics
@@ -123,3 +124,54 @@ def test_endpoints_use_the_contract_qos(graph):
                 assert ok, (topic, role, info.node_name, q)
                 checked += 1
     assert checked >= 40
+
+
+@pytest.mark.parametrize("reader_qos", ["contract", "latched"])
+def test_progress_reports_of_peers_arriving_together_are_all_taken(reader_qos):
+    """plate_sim's reader of ``shear_cell/progress`` (the contract's subscriber QoS, taken by the
+    executor the nodes use) keeps every report of five peers publishing at the same moment, as
+    the nodes of a graph do after each step. The writers' own profile (latched, depth 1) as the
+    reader's profile keeps only the newest of them: reports overwritten before they are taken
+    (what held plate_sim's flow control back until the peers' next report)."""
+    import rclpy
+    from rclpy.experimental.events_executor import EventsExecutor  # as the nodes (entry.make_executor)
+    from rclpy.task import Future
+    from std_msgs.msg import Header
+
+    from shear_cell.nodes.io import qos_profile
+
+    spec = topics.topic("shear_cell/progress")
+    profile = spec.subscriber_qos[0] if reader_qos == "contract" else spec.qos
+    peers, bursts = 5, 10
+    with private_domain() as domain:
+        os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+        ctx = rclpy.Context()
+        rclpy.init(context=ctx, domain_id=domain)
+        try:
+            writer = rclpy.create_node("peers", context=ctx)
+            reader = rclpy.create_node("plate_sim", context=ctx)
+            got: list[tuple[str, int]] = []
+            reader.create_subscription(Header, spec.name, lambda m: got.append((m.frame_id, m.stamp.sec)),
+                                       qos_profile(profile))
+            pubs = [writer.create_publisher(Header, spec.name, qos_profile(spec.qos)) for _ in range(peers)]
+            executor = EventsExecutor(context=ctx)
+            executor.add_node(reader)
+            end = time.monotonic() + 30
+            while time.monotonic() < end and not all(p.get_subscription_count() == 1 for p in pubs):
+                executor.spin_until_future_complete(Future(), timeout_sec=0.05)
+            for burst in range(bursts):
+                for k, pub in enumerate(pubs):
+                    msg = Header(frame_id=f"/peer{k}")
+                    msg.stamp.sec = burst + 1
+                    pub.publish(msg)
+                executor.spin_until_future_complete(Future(), timeout_sec=0.05)
+            executor.spin_until_future_complete(Future(), timeout_sec=0.5)
+            executor.shutdown()
+        finally:
+            ctx.try_shutdown()
+    want = {(f"/peer{k}", b + 1) for k in range(peers) for b in range(bursts)}
+    if reader_qos == "contract":
+        assert set(got) == want, f"{len(want - set(got))} of {len(want)} reports lost"
+    else:
+        assert len(set(got)) < len(want)   # depth 1: reports arriving together overwrite one another
+    print(f"{reader_qos}: {len(set(got))} of {len(want)} reports taken")

@@ -354,6 +354,8 @@ class ShearCellNode(Node):
             self._tick_progress()
 
     def _tick_progress(self) -> None:
+        if not self.context.ok():   # shut down by a callback of this executor batch
+            return
         if not self.is_ready:
             waiting = self.waiting_for()
             if waiting:
@@ -403,6 +405,8 @@ class ShearCellNode(Node):
         return []
 
     def _publish_diagnostics(self) -> None:
+        if not self.context.ok():   # shut down by a callback of this executor batch
+            return
         c = self.counters
         received = self.received()
         values = {f"rate {k} (Hz)": f"{v:.1f}" for k, v in c.rates(received).items()}
@@ -452,23 +456,29 @@ class ShearCellNode(Node):
         and the input has been quiet for ``idle`` s of wall time, everything
         is in. That holds whatever order the nodes are stopped in (bringup
         stops producers first; ``ros2 launch``, a terminal's Ctrl-C to a
-        process group or the death of bringup stop them all at once). With
-        producers still running (only this node was stopped), ``alive_idle``
-        s of quiet input end the drain; ``limit`` s end it in any case, and
-        so does a second stop signal (:attr:`hurry`).
+        process group or the death of bringup stop them all at once, and
+        then up to ``max_lead`` of data is still in flight). With producers
+        still matched, ``alive_idle`` s of quiet input end the drain; with
+        producers that keep publishing (only this node was asked to stop),
+        ``limit`` does; a second stop signal (:attr:`hurry`) ends it at once.
         """
         never = Future()  # type: ignore[no-untyped-call]  # rclpy: unannotated
         start = time.monotonic()
         seen, quiet_since = self.input_count(), start
+        said = False
         while self.context.ok() and not self.hurry and time.monotonic() - start < limit:
             executor.spin_until_future_complete(never, timeout_sec=0.05)
             n, now = self.input_count(), time.monotonic()
             if n != seen:
                 seen, quiet_since = n, now
-                continue
             quiet = now - quiet_since
-            if quiet >= alive_idle or (quiet >= idle and self.upstream() == 0):
+            upstream = self.upstream()
+            if quiet >= alive_idle or (quiet >= idle and upstream == 0):
                 break
+            if not said and upstream and now - start >= alive_idle:
+                said = True
+                self.log_info(f"stopping: {upstream} producer(s) of the input still publish; waiting at most "
+                              f"{limit - (now - start):.0f} s more for them to stop (stop again to skip)")
 
     def finish(self) -> None:
         """Process buffered input and publish what is still held (context alive)."""

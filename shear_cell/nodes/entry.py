@@ -25,6 +25,7 @@ from collections.abc import Sequence
 import rclpy
 from rclpy.exceptions import InvalidParameterTypeException, InvalidParameterValueException
 from rclpy.executors import Executor, ExternalShutdownException, SingleThreadedExecutor
+from rclpy.impl.implementation_singleton import rclpy_implementation as _rclpy
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 from rclpy.utilities import ok as rclpy_ok
@@ -138,9 +139,9 @@ def _check_overrides(node: ShearCellNode, argv: Sequence[str]) -> None:
     undeclared = node.undeclared_overrides()
     given = cli_parameters(argv, node.NAME)
     known = [p.name for p in node.PARAMS + COMMON_PARAMS] + ["use_sim_time"]
-    for name in undeclared:
+    for name, value in undeclared.items():
         if name in given:
-            raise unknown_parameter(node.NAME, name, given[name], known)
+            raise unknown_parameter(node.NAME, name, value, known)
     if undeclared:
         node.log_warning(f"parameter file(s) set {sorted(undeclared)}, which {node.NAME} does not have "
                          f"(ignored); its parameters: {', '.join(known)}")
@@ -176,7 +177,9 @@ def run(node_cls: type[ShearCellNode], argv: Sequence[str] | None = None) -> int
     use_dds_profile()
     parent = ParentWatch()
     rclpy.init(args=argv, signal_handler_options=SignalHandlerOptions.NO)
-    stop = StopRequest()
+    stop = StopRequest(hangup=f"the parent process {parent.pid} is gone (SIGHUP from the kernel)"
+                       if parent.pid is not None else "SIGHUP")
+    parent.arm()   # after the handler: the parent's death is a clean stop, never a kill
     node: ShearCellNode | None = None
     code = 0
     profiler = _profiler(node_cls.NAME)
@@ -193,7 +196,12 @@ def run(node_cls: type[ShearCellNode], argv: Sequence[str] | None = None) -> int
             if parent.gone():
                 stop.request(f"the parent process {parent.pid} is gone")
                 break
-            executor.spin_until_future_complete(never, timeout_sec=SPIN_SLICE)
+            try:
+                executor.spin_until_future_complete(never, timeout_sec=SPIN_SLICE)
+            except _rclpy.RCLError:
+                if node.context.ok():
+                    raise
+                break   # a callback shut the node down (its run is over); a later one of the batch failed
         if stop.signum is not None and node.context.ok():
             node.log_info(f"stopping ({stop.reason}): draining the input, delivering what is held")
             node.on_stop(executor)

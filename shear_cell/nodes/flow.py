@@ -5,7 +5,11 @@ under the cell's namespace) the simulated time up to which it has processed
 its input, keyed by its fully qualified node name (``frame_id``), at least
 every :data:`HEARTBEAT` seconds of wall time even when nothing changed.
 ``plate_sim`` keeps a bounded lead over the slowest paced peer, so no
-reliable queue (depth 1000) overflows, at any real-time factor.
+reliable queue (depth 1000) overflows, at any real-time factor. Its reader of
+the reports keeps 100 of them (QoS ``reports`` of the contract), not only the
+newest: reports of several peers arriving together all count (with depth 1
+they overwrote one another before they were taken, and plate_sim waited for
+those peers' next report, up to a heartbeat later).
 
 :class:`PeerTable` is plate_sim's view of its paced peers: who reported,
 how far, who is the slowest, and who went silent (no report for
@@ -14,7 +18,7 @@ how far, who is the slowest, and who went silent (no report for
 from __future__ import annotations
 
 import math
-from collections.abc import Iterable
+from collections.abc import Iterable, Mapping
 from dataclasses import dataclass, field
 
 __all__ = ["HEARTBEAT", "READY_NS", "PeerState", "PeerTable"]
@@ -90,6 +94,22 @@ class PeerTable:
         name = min(self.state, key=progress)
         ns = self.state[name].progress_ns
         return name, max(ns if ns is not None else 0, 0) / 1e9
+
+    def bound(self, lead: float, leads: Mapping[str, float] | None = None) -> float:
+        """How far the simulation may run (s): the least progress + lead over the peers.
+
+        Parameters
+        ----------
+        lead : float
+            Lead over a peer's progress (s of simulated time).
+        leads : mapping, optional
+            Another lead for some peers (e.g. the motor: its commands are stamped
+            ``command_latency`` ahead of its clock).
+        """
+        if not self.state:
+            return math.inf
+        extra = leads or {}
+        return min(max(st.progress_ns or 0, 0) / 1e9 + extra.get(p, lead) for p, st in self.state.items())
 
     def last_change(self) -> float:
         """Wall time of the latest progress change of any peer (-inf with none)."""

@@ -17,7 +17,9 @@ up. In both cases the simulated time never runs more than ``max_lead``
 ahead of the slowest paced peer (the nodes of ``pace_on`` that are in
 ``graph_nodes``, by their ``shear_cell/progress`` reports), so no reliable
 queue overflows: a graph too slow for R makes the simulation slower than R
-(``achieved rtf`` on /diagnostics) instead of losing messages.
+(``achieved rtf`` on /diagnostics) instead of losing messages. The motor
+reports its clock, and stamps its commands ``command_latency`` (1 s) ahead
+of it: the simulation runs at most ``motor_lead`` (0.9 s) ahead of it.
 
 Start-up: plate_sim waits (saying for what) until every paced peer has
 reported ready and the motor has sent its first command. If after
@@ -26,10 +28,15 @@ runs alone: no pacing, real time (R = 0 becomes 1).
 
 Supervision: a paced peer that sends no report for ``peer_timeout`` s of
 wall time (a dead or hung node; reports are repeated every 0.5 s) is named
-in the log and on ``/diagnostics`` (its status STALE, plate_sim's ERROR).
-With ``on_peer_loss: stop`` (default) the run then ends cleanly, as at
-``duration``, with exit code 3; with ``wait`` the simulation stays held
-(visibly) until the peer reports again.
+in the log and on ``/diagnostics`` (its status STALE while it is still on
+the ROS graph, ERROR once it is gone; plate_sim's ERROR). With
+``on_peer_loss: stop`` (default) the run then ends cleanly, as at
+``duration``, with exit code 3: at once for a peer gone from the graph
+(dead), after ``hung_timeout`` for one still on it (hung, or only starved
+of CPU on a loaded machine: the simulation is held meanwhile, and goes on
+if it reports again); with ``wait`` the simulation stays held (visibly)
+until the peer reports again. A stall of plate_sim itself (its own timer
+late by more than a second) is not taken for silence of its peers.
 
 Drive: ``motor/command`` is followed by zero-order hold from each command's
 stamp (:class:`shear_cell.plate.commands.CommandFollower` calls
@@ -48,6 +55,7 @@ import numpy as np
 from diagnostic_msgs.msg import DiagnosticStatus, KeyValue
 from geometry_msgs.msg import TwistStamped
 from numpy.typing import NDArray
+from rclpy.executors import Executor
 from rosgraph_msgs.msg import Clock
 from std_msgs.msg import Header, String
 
@@ -118,6 +126,8 @@ class PlateSim(ShearCellNode):
         self.paced = [fqn(ns, n) for n in self.p["pace_on"] if n in self.graph and n != self.NAME]
         self.peers = PeerTable(self.paced, timeout=float(self.p["peer_timeout"]))
         self.motor = fqn(ns, "motor") if "motor" in self.graph else None
+        # the motor's progress is its clock: its commands are stamped command_latency ahead of it
+        self._leads = {self.motor: float(self.p["motor_lead"])} if self.motor is not None else {}
         self.alone = False
         self._clock_msg = Clock()
         self._clock_period_ns = s_to_ns(1.0 / float(self.p["clock_rate"]))
@@ -134,14 +144,20 @@ class PlateSim(ShearCellNode):
         self.pub_scene.publish(String(data=scene_to_yaml(self.scene, self.seed)))
         self.counters.sent["shear_cell/scene"] += 1
         self.started = False
+        self.stopping = False
+        """A stop signal came: no further simulation step."""
         self.finished_at: float | None = None
         self.lost: dict[str, float] = {}
+        """Peers lost: name -> wall time (monotonic, s) at which the loss was noticed."""
         self._commands_seen = 0
         self._stalls = 0
         self._held_back = False
         self._born = time.monotonic()
         self._present_checked = -math.inf
         self._present: set[str] = set()
+        self._supervised_at = math.inf
+        self._ended_for: list[str] = []
+        self._grace_until = 0.0
         self._wall_ref = 0.0
         self._sim_ref = 0.0
         self._wall_start = 0.0
@@ -220,21 +236,37 @@ class PlateSim(ShearCellNode):
     def _supervise(self, now: float) -> None:
         if self.alone:
             return
+        if now - self._supervised_at > 1.0:
+            # plate_sim itself did not run for a while (a loaded machine): the reports that came
+            # meanwhile wait in its queue; give the executor a second to take them
+            self._grace_until = now + 1.0
+        self._supervised_at = now
+        if now < self._grace_until:
+            return
+        stop = self.p["on_peer_loss"] == "stop"
         for peer, silent in self.peers.silent(now).items():
-            if peer in self.lost:
-                continue
-            self.lost[peer] = silent
-            where = "still on the ROS graph (hung?)" if peer in self._present_peers() else "gone from the ROS graph"
-            action = ("ending the run" if self.p["on_peer_loss"] == "stop"
-                      else "holding the simulation until it reports again")
-            st = self.peers.state[peer]
-            self.error(f"peer {peer} lost: no progress report for {silent:.1f} s (last progress "
-                       f"{ns_to_s(max(st.progress_ns or 0, 0)):.3f} s of simulated time), {where}; {action}",
-                       key=f"lost {peer}")
-            if self.p["on_peer_loss"] == "stop" and self.finished_at is None:
+            present = peer in self._present_peers()
+            if peer not in self.lost:
+                self.lost[peer] = now
+                where = ("still on the ROS graph (hung, or starved of CPU?)" if present
+                         else "gone from the ROS graph")
+                action = ("holding the simulation until it reports again" if not stop
+                          else "ending the run" if not present
+                          else f"holding the simulation; the run ends if it is still silent in "
+                               f"{self.p['hung_timeout']:g} s")
+                st = self.peers.state[peer]
+                self.error(f"peer {peer} lost: no progress report for {silent:.1f} s (last progress "
+                           f"{ns_to_s(max(st.progress_ns or 0, 0)):.3f} s of simulated time), {where}; {action}",
+                           key=f"lost {peer}")
+            hung_for = now - self.lost[peer]
+            if stop and self.finished_at is None and (not present or hung_for >= self.p["hung_timeout"]):
+                if present:
+                    self.error(f"peer {peer} still silent after {hung_for:.0f} s more; ending the run",
+                               key=f"hung {peer}")
                 self.exit_code = PEER_LOST_EXIT
+                self._ended_for = sorted(self.lost)
                 self._finish_run(now)
-        if self.lost and self.p["on_peer_loss"] == "wait":
+        if self.lost and (not stop or self.finished_at is None):
             self._log_waiting([f"progress reports of the lost peer(s) {sorted(self.lost)}"])
 
     def extra_statuses(self) -> list[DiagnosticStatus]:
@@ -260,10 +292,10 @@ class PlateSim(ShearCellNode):
     def _allowed(self) -> float:
         if self.alone:
             return math.inf
-        return self.peers.slowest()[1] + self.max_lead
+        return self.peers.bound(self.max_lead, self._leads)
 
     def _tick(self, from_progress: bool = False) -> None:
-        if not self.started:
+        if not self.started or self.stopping or not self.context.ok():
             return
         now = time.monotonic()
         self._supervise(now)
@@ -338,9 +370,18 @@ class PlateSim(ShearCellNode):
         # subscriber (the recorder above all, which may lag on a loaded machine) has them
         # (a lost peer never acknowledges: wait less)
         self.wait_acked([self.pub_gt, self.pub_fr, self.pub_clock], timeout=2.0 if self.lost else 10.0)
-        why = f"peer(s) {sorted(self.lost)} lost" if self.exit_code == PEER_LOST_EXIT else "graph idle"
+        why = f"peer(s) {self._ended_for} lost" if self.exit_code == PEER_LOST_EXIT else "graph idle"
         self.log_info(f"{why}; exiting at t = {self.sim.t} s")
         self.context.try_shutdown()
+
+    def on_stop(self, executor: Executor) -> None:
+        """Stopped by a signal: no further step, the final /clock, then wait until the subscribers
+        have every sample (a reliable writer's unacknowledged samples die with it). Nothing to
+        drain: plate_sim's inputs are the motor's commands and the progress reports."""
+        self.stopping = True
+        if self.started:
+            self._send_clock(s_to_ns(self.sim.t))
+            self.wait_acked([self.pub_gt, self.pub_fr, self.pub_clock], timeout=2.0)
 
     def now_ns(self) -> int:
         """plate_sim owns simulated time: its clock is the simulator's."""

@@ -15,10 +15,26 @@ header, else the node's clock at the bulk write. The 1 kHz topics
 (:class:`~shear_cell.nodes.io.BatchedInput`). The bag's metadata
 (``custom_data``) records the namespace and, once it arrives, the latched
 scene and seed (``shear_cell.scene``, ``shear_cell.seed``, as ``shear-cell
-simulate`` writes them). On SIGINT/SIGTERM the recorder first drains its
-input (messages still arriving from nodes stopped before it), then
-finalizes the bag. Gaps in the ground-truth stamps (period 1/output.rate of
-the scene) are counted as drops on /diagnostics.
+simulate`` writes them). Gaps in the ground-truth stamps (period
+1/output.rate of the scene) are counted as drops on /diagnostics.
+
+Nothing recorded is lost, whatever ends the recorder:
+
+- SIGINT/SIGTERM (or the end of the bringup / launch process that started
+  it): the recorder drains its input until the nodes upstream have exited
+  (they deliver what they still hold first, whatever order they were
+  stopped in), then finalizes the bag; a second signal skips the rest of
+  the drain and finalizes what was taken;
+- SIGKILL, a crash: the writer closes an MCAP chunk (or commits) at least
+  every ``flush_period`` of wall time, also when no message comes, and
+  ``metadata.yaml`` is there from the start: ``shear-cell bag recover DIR``
+  (bringup does it itself) keeps everything written up to ~``flush_period``
+  before the death;
+- a failed write (disk full, file size limit): the writer keeps what was
+  complete and finishes the file; the recorder stops recording, says what
+  was kept on its log, on stdout (``recorder: recording stopped: ...``) and on
+  /diagnostics (ERROR), and exits with code :data:`RECORDING_FAILED_EXIT`,
+  so bringup, the launch file or plate_sim's supervision end the run.
 """
 from __future__ import annotations
 
@@ -31,7 +47,7 @@ from numpy.typing import NDArray
 from rclpy.serialization import deserialize_message
 from std_msgs.msg import String
 
-from shear_cell.errors import ParameterError, ShearCellError
+from shear_cell.errors import BagError, ParameterError, ShearCellError
 from shear_cell.nodes import tables
 from shear_cell.nodes.base import ShearCellNode
 from shear_cell.nodes.entry import run
@@ -40,6 +56,9 @@ from shear_cell.nodes.io import BatchedInput
 from shear_cell.recording import topics
 from shear_cell.recording.writer import SCENE_KEY, SEED_KEY, BagWriter
 from shear_cell.scenes import scene_from_yaml
+
+RECORDING_FAILED_EXIT = 4
+"""Exit code of the recorder when it could not write (disk full, file size limit, ...)."""
 
 NAMESPACE_KEY = "shear_cell.namespace"
 """custom_data key of the bag metadata: the namespace of the recorded cell ('/' = none)."""
@@ -60,6 +79,8 @@ POLLED_TOPICS = (*PACED_TOPICS, "torque/angle_grid")
 
 GT = "ground_truth/joint_states"
 SCENE = "shear_cell/scene"
+NOT_DRAINED = ("/diagnostics", "shear_cell/progress", "/clock", SCENE)
+"""Inputs whose producers the stop does not wait for (every node has them, or they hold no data)."""
 
 
 class Recorder(ShearCellNode):
@@ -84,11 +105,14 @@ class Recorder(ShearCellNode):
                 raise ParameterError("topics", wanted, f"topics of msg_docs/topics.yaml {documented}")
             chosen.append(spec.name)
         names = chosen or documented
-        self.writer = BagWriter(self.path, storage=self.p["storage"],
+        compression = None if self.p["compression"] == "auto" else str(self.p["compression"])
+        self.writer = BagWriter(self.path, storage=self.p["storage"], compression=compression,
+                                flush_period=float(self.p["flush_period"]),
                                 metadata={"producer": "shear_cell recorder", "graph_nodes": ",".join(self.graph),
                                           NAMESPACE_KEY: self.get_namespace()})
         self.writer.__enter__()
         self._closed = False
+        self.failure = ""
         self._gt_period_ns: int | None = None
         self._gt_prev: int | None = None
         self._batch = int(self.p["batch"])
@@ -104,6 +128,8 @@ class Recorder(ShearCellNode):
             self._inputs_by_index.append(inp)
             self._resolved.append(inp.topic_name)
             self.writer.add_topic(inp.topic_name, spec.type, spec.qos)
+        self._drained = [inp for name, inp in zip(names, self._inputs_by_index, strict=True)
+                         if name not in NOT_DRAINED]
         self._names = names
         self._stamped = np.array([topics.topic(n).type in HEADER_FIRST for n in names])
         self._last = np.full(len(names), np.iinfo(np.int64).min, dtype=np.int64)
@@ -113,7 +139,7 @@ class Recorder(ShearCellNode):
         self._gt_idx = names.index(GT) if GT in names else -1
         self._scene_idx = names.index(SCENE) if SCENE in names else -1
         self._scene_seen = False
-        self._pending: list[tuple[int, list[bytes]]] = []
+        self._pending: list[tuple[int, list[bytes], NDArray[np.int64] | None]] = []
         self.create_timer(self.p["process_period"], self._flush, clock=self._wall)
         self.log_info(f"recording {len(names)} topics to {self.path} ({self.p['storage']})")
 
@@ -121,10 +147,25 @@ class Recorder(ShearCellNode):
         self._flush()
 
     def _take(self) -> None:
+        """Take what the inputs hold (with the header stamps) and report progress at once: what is
+        out of the readers' histories cannot be overwritten any more, so flow control need not
+        wait for the bulk write (at most ``batch`` messages or ``write_period`` later)."""
+        took = False
         for k, inp in enumerate(self._inputs_by_index):
             got = inp.take()
             if got:
-                self._pending.append((k, got))
+                stamps = BatchedInput.stamps(got) if self._stamped[k] else None
+                if stamps is not None:
+                    self._last[k] = stamps[-1]   # messages of one topic arrive in stamp order
+                self._pending.append((k, got, stamps))
+                took = True
+        if took and self._paced_idx.size:
+            lo = int(self._last[self._paced_idx].min())
+            if lo > np.iinfo(np.int64).min:
+                self.report_progress(lo)
+
+    def drain_inputs(self) -> list[BatchedInput]:
+        return self._drained
 
     def _flush(self, poll: bool = True) -> None:
         """Take what the inputs hold, write the buffer (one bulk write), account."""
@@ -133,45 +174,33 @@ class Recorder(ShearCellNode):
         if poll:
             self._take()
         if not self._pending:
+            try:
+                self.writer.flush_if_due()   # idle input: the open chunk still reaches the file in time
+            except (BagError, OSError, ValueError) as err:
+                self._fail(err)
             return
-        n = sum(len(c) for _, c in self._pending)
+        n = sum(len(c) for _, c, _ in self._pending)
         now = time.monotonic()
         if poll and n < self._batch and now - self._written < self._write_period:
             return  # small batches: wait (a bulk write has a fixed cost of a few ms)
         self._written = now
-        idx = np.concatenate([np.full(len(c), k, dtype=np.int64) for k, c in self._pending])
-        cdrs = [cdr for _, c in self._pending for cdr in c]
+        idx = np.concatenate([np.full(len(c), k, dtype=np.int64) for k, c, _ in self._pending])
+        cdrs = [cdr for _, c, _ in self._pending for cdr in c]
+        now_ns = max(self.now_ns(), 0)   # log time of messages without a header
+        t_ns = np.concatenate([s if s is not None else np.full(len(c), now_ns, dtype=np.int64)
+                               for _, c, s in self._pending])
         self._pending = []
-        t_ns = np.full(idx.size, max(self.now_ns(), 0), dtype=np.int64)
-        stamped = self._stamped[idx]
-        if stamped.any():
-            sel = np.flatnonzero(stamped)
-            t_ns[sel] = BatchedInput.stamps([cdrs[i] for i in sel.tolist()])
         log_ns = np.maximum(t_ns, 0)  # log times >= 0 (progress 'ready' is -1 s)
         try:
             self.writer.write_batch(self._resolved, idx, log_ns, cdrs)
-        except Exception as err:
-            self.error(f"cannot write {idx.size} message(s) at {int(log_ns[0])} ns: {err}", key="write")
+        except Exception as err:  # a writer that cannot write any more: stop, keep what is in the bag
+            self._fail(err, f"{idx.size} message(s) from t = {int(log_ns.min()) / 1e9:.3f} s not written")
             return
         counts = np.bincount(idx, minlength=len(self._names))
         if self._scene_idx >= 0 and not self._scene_seen and counts[self._scene_idx]:
             self._read_scene(cdrs[int(np.flatnonzero(idx == self._scene_idx)[0])])
         if self._gt_idx >= 0 and counts[self._gt_idx]:
             self._check_gaps(t_ns[idx == self._gt_idx])
-        self._account(idx, t_ns, stamped)
-
-    def _account(self, idx: NDArray[np.int64], t_ns: NDArray[np.int64], stamped: NDArray[np.bool_]) -> None:
-        # last stamp per topic (messages of one topic arrive in stamp order)
-        order = np.flatnonzero(stamped)
-        if order.size:
-            last_pos = np.zeros(len(self._names), dtype=np.int64) - 1
-            last_pos[idx[order]] = order   # later positions overwrite earlier ones
-            have = last_pos >= 0
-            self._last[have] = t_ns[last_pos[have]]
-        if self._paced_idx.size:
-            lo = int(self._last[self._paced_idx].min())
-            if lo > np.iinfo(np.int64).min:
-                self.report_progress(lo)
 
     def _read_scene(self, cdr: bytes) -> None:
         self._scene_seen = True
@@ -197,20 +226,45 @@ class Recorder(ShearCellNode):
             self.counters.drops += missing
             self.error(f"{GT}: {missing} message(s) missing before t={int(t_ns[-1])} ns", key="gt gaps")
 
+    def _fail(self, err: Exception, lost: str = "") -> None:
+        """The bag cannot be written any more: stop recording, say so everywhere, exit."""
+        self._closed = True
+        self._pending = []
+        try:
+            self.writer.close()   # nothing to do after the writer's own failure; else finish the file
+        except BagError as close_err:
+            err = close_err
+        self.failure = f"recording stopped: {err}" + (f" ({lost})" if lost else "")
+        self.counters.errors += 1
+        self.counters.last_error = self.failure
+        self.log_error(self.failure)
+        print(f"recorder: {self.failure}", flush=True)
+        self._publish_diagnostics()          # ERROR, with what was kept, before the node goes
+        self.wait_acked([self._diag_pub], timeout=1.0)
+        self.exit_code = RECORDING_FAILED_EXIT
+        self.context.try_shutdown()
+
     def diagnostic_values(self) -> dict[str, Any]:
         return {"bag": self.path, "progress (ns)": self._progress_ns if self._progress_ns is not None
-                else READY_NS}
+                else READY_NS, "recording": "stopped" if self.failure else "yes"}
 
     def finish(self) -> None:
-        self._take()
-        self._flush(poll=False)
+        if not self._closed:
+            self._take()
+            self._flush(poll=False)
 
     def on_shutdown(self) -> None:
         self._flush(poll=False)  # the context may be shut down: write what was taken
         if not self._closed:
             self._closed = True
-            self.writer.__exit__(None, None, None)
-            total = sum(self.received().values())
+            try:
+                self.writer.close()
+            except BagError as err:
+                self.failure = f"recording stopped: {err}"
+                self.exit_code = RECORDING_FAILED_EXIT
+                print(f"recorder: {self.failure}", flush=True)
+                return
+            total = sum(self.writer.counts.values())
             print(f"recorder: bag {self.path} finalized ({total} messages)", flush=True)
 
 
@@ -222,4 +276,4 @@ def main(argv: list[str] | None = None) -> int:
 if __name__ == "__main__":
     raise SystemExit(main())
 
-__all__ = ["NAMESPACE_KEY", "Recorder", "main"]
+__all__ = ["NAMESPACE_KEY", "RECORDING_FAILED_EXIT", "Recorder", "main"]

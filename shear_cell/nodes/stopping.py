@@ -11,13 +11,21 @@
 3. a third one raises ``KeyboardInterrupt`` (the bag writer still holds
    signals back while it finishes a file).
 
+SIGHUP (:data:`PARENT_DEATH_SIGNAL`: the supervisor died, or the terminal of
+a node started by hand was closed) asks for the same clean stop as a first
+signal, however often it comes: the kernel sends the parent-death signal
+once per exiting thread of a multi-threaded parent, and those repeats must
+not hurry the stop.
+
 :class:`ParentWatch`: a node started by ``shear-cell bringup`` or the launch
 file gets the pid of its parent in ``$SHEAR_CELL_PARENT_PID``
 (:data:`PARENT_ENV`); when that parent is gone (the node was re-parented:
 the parent was killed, even with SIGKILL), the node stops as on SIGTERM.
-bringup also asks the kernel for a SIGTERM when it dies
-(``PR_SET_PDEATHSIG``, :func:`set_parent_death_signal`). A node started by
-hand has no such variable and runs until it is stopped.
+Such a node also asks the kernel for a SIGHUP when its parent dies
+(``PR_SET_PDEATHSIG``, :func:`set_parent_death_signal`, set by the node
+itself at start-up, so the parent needs no ``preexec_fn``, which is unsafe
+in a process with threads). A node started by hand has no such variable and
+runs until it is stopped.
 """
 from __future__ import annotations
 
@@ -27,14 +35,23 @@ import signal
 from collections.abc import Mapping, Sequence
 from types import FrameType
 
-__all__ = ["PARENT_ENV", "ParentWatch", "StopRequest", "cli_parameters", "set_parent_death_signal"]
+__all__ = ["PARENT_DEATH_SIGNAL", "PARENT_ENV", "ParentWatch", "StopRequest", "cli_parameters",
+           "set_parent_death_signal"]
 
 PARENT_ENV = "SHEAR_CELL_PARENT_PID"
 """Environment variable: pid of the process that started the node and supervises it."""
 
+PARENT_DEATH_SIGNAL = signal.SIGHUP
+"""The signal the kernel sends a supervised node when its supervisor dies (a clean stop)."""
+
 
 class StopRequest:
-    """SIGINT/SIGTERM handler of a node process (see the module docstring).
+    """SIGINT/SIGTERM/SIGHUP handler of a node process (see the module docstring).
+
+    Parameters
+    ----------
+    hangup : str
+        The reason a SIGHUP gives (e.g. which supervisor is gone).
 
     Attributes
     ----------
@@ -48,13 +65,18 @@ class StopRequest:
 
     SIGNALS = (signal.SIGINT, signal.SIGTERM)
 
-    def __init__(self) -> None:
+    def __init__(self, hangup: str = "SIGHUP") -> None:
         self.signum: int | None = None
         self.count = 0
         self.reason = ""
         self.shutting_down = False
         """Set once the node is being destroyed: further signals are only counted."""
+        self._hangup = hangup
         self._previous = {s: signal.signal(s, self._handle) for s in self.SIGNALS}
+        self._previous[PARENT_DEATH_SIGNAL] = signal.signal(PARENT_DEATH_SIGNAL, self._on_hangup)
+
+    def _on_hangup(self, signum: int, frame: FrameType | None) -> None:
+        self.request(self._hangup, signum)
 
     def _handle(self, signum: int, frame: FrameType | None) -> None:
         self.count += 1
@@ -99,6 +121,12 @@ class ParentWatch:
         except ValueError:
             self.pid = None
 
+    def arm(self) -> None:
+        """With a named parent: :data:`PARENT_DEATH_SIGNAL` from the kernel when it dies (install the
+        handler first, :class:`StopRequest`; see :meth:`gone` for a death before this call)."""
+        if self.pid is not None:
+            set_parent_death_signal(PARENT_DEATH_SIGNAL)
+
     def gone(self) -> bool:
         """True when a parent was named and the process is no longer its child."""
         return self.pid is not None and os.getppid() != self.pid
@@ -107,11 +135,11 @@ class ParentWatch:
 _PR_SET_PDEATHSIG = 1
 
 
-def set_parent_death_signal(signum: int = signal.SIGTERM) -> None:
+def set_parent_death_signal(signum: int = PARENT_DEATH_SIGNAL) -> None:
     """Ask Linux to send ``signum`` to this process when its parent dies (``prctl``; else nothing).
 
-    Meant for ``subprocess.Popen(preexec_fn=...)``: it runs in the child
-    between fork and exec, and the setting survives the exec.
+    The kernel sends it when the thread that started this process ends; a
+    parent that died before this call is noticed by :meth:`ParentWatch.gone`.
     """
     try:
         libc = ctypes.CDLL(None, use_errno=True)

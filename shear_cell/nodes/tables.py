@@ -60,7 +60,7 @@ MOTOR: tuple[Param, ...] = (
     Param("max_speed", MAX_SPEED, "largest accepted speed (rad/s)", low=0.0, high=MAX_SPEED,
           read_only=True),
     Param("command_latency", 1.0, "a command applies this long after it is sent (s of simulated "
-          "time); must exceed plate_sim's max_lead", low=0.0, high=60.0, read_only=True),
+          "time); must exceed plate_sim's motor_lead (0.9 s)", low=0.0, high=60.0, read_only=True),
     Param("keepalive_period", 1.0, "repeat the latest command this often (s of simulated time)",
           low=0.01, high=3600.0, read_only=True),
 )
@@ -91,6 +91,9 @@ PLATE_SIM: tuple[Param, ...] = (
     Param("max_lead", 0.8, "largest lead of simulated time over the slowest paced node (s); "
           "capped so that no topic queue (depth 1000) can fill", low=0.001, high=60.0,
           read_only=True),
+    Param("motor_lead", 0.9, "largest lead of simulated time over the motor's clock (s): the motor stamps "
+          "its commands command_latency (1 s) ahead of its clock, so any lead below that keeps every "
+          "command ahead of the simulation", low=0.001, high=60.0, read_only=True),
     Param("pace_on", ["motor", "encoder", "torque_estimator", "statistics", "recorder"],
           "nodes (under this node's namespace) whose progress bounds the simulation; those not "
           "in graph_nodes are ignored", read_only=True),
@@ -103,6 +106,10 @@ PLATE_SIM: tuple[Param, ...] = (
     Param("on_peer_loss", "stop", "what a lost peer does: 'stop' ends the run cleanly (exit "
           "code 3), 'wait' holds the simulation until the peer reports again",
           choices=("stop", "wait"), read_only=True),
+    Param("hung_timeout", 60.0, "with on_peer_loss 'stop': a lost peer still on the ROS graph (hung, or "
+          "starved of CPU on a loaded machine) holds the simulation this long (s of wall time) before "
+          "the run ends; a peer gone from the graph (dead) ends it at once", low=0.0, high=86400.0,
+          read_only=True),
 )
 
 
@@ -174,6 +181,11 @@ RECORDER: tuple[Param, ...] = (
     Param("path", "", "output bag directory (must not exist); '' = ./shear_cell_<UTC time>",
           read_only=True),
     Param("storage", "mcap", "rosbag2 storage plugin", choices=("mcap", "sqlite3"), read_only=True),
+    Param("compression", "auto", "MCAP chunk compression; auto = zstd for mcap, none for sqlite3 (which "
+          "takes none only)", choices=("auto", "zstd", "lz4", "none"), read_only=True),
+    Param("flush_period", 0.5, "longest wall time a written message waits before it is in the file "
+          "(MCAP chunk closed, sqlite3 commit): what a SIGKILL of the recorder can lose (s)",
+          low=0.05, high=60.0, read_only=True),
     Param("topics", [""], "topics to record (contract names, e.g. encoder/joint_states); [''] = "
           "every topic of msg_docs/topics.yaml", read_only=True),
     Param("batch", 300, "messages buffered before one bulk write (larger = cheaper, later)",
@@ -226,6 +238,11 @@ def _no_check(values: Mapping[str, Any]) -> None:
     return None
 
 
+def _check_recorder(values: Mapping[str, Any]) -> None:
+    if values["storage"] == "sqlite3" and values["compression"] not in ("auto", "none"):
+        raise ParameterError("compression", values["compression"], "auto or none with storage sqlite3")
+
+
 TABLES: Mapping[str, tuple[Param, ...]] = {
     "motor": MOTOR, "plate_sim": PLATE_SIM, "encoder": ENCODER, "torque_estimator": TORQUE_ESTIMATOR,
     "statistics": STATISTICS, "recorder": RECORDER}
@@ -233,7 +250,7 @@ TABLES: Mapping[str, tuple[Param, ...]] = {
 
 CHECKS: Mapping[str, Callable[[Mapping[str, Any]], None]] = {
     "motor": _check_motor, "plate_sim": _no_check, "encoder": _joint_names,
-    "torque_estimator": _check_torque_estimator, "statistics": _check_statistics, "recorder": _no_check}
+    "torque_estimator": _check_torque_estimator, "statistics": _check_statistics, "recorder": _check_recorder}
 """Cross-parameter check of each node (raises ParameterError), on the full set of values."""
 
 assert set(TABLES) == set(CHECKS) == set(NODE_NAMES)
@@ -347,8 +364,10 @@ def check_launches(launches: Sequence[NodeLaunch], config_dir: Path) -> tuple[No
     ParameterError
         Naming the node, the parameter, the value and what is allowed.
     """
-    out = []
-    for launch in launches:
+    out: dict[str, NodeLaunch] = {}
+    # producers first (NODE_NAMES order): a value the plan passes on to the nodes downstream
+    # (e.g. the estimator's window to statistics) is reported where the user gave it
+    for launch in sorted(launches, key=lambda la: NODE_NAMES.index(la.name)):
         table = known_params(launch.name)
         from_file = check_values(launch.name, _file_values(Path(config_dir) / launch.config),
                                  f"{launch.config}: ")
@@ -360,5 +379,6 @@ def check_launches(launches: Sequence[NodeLaunch], config_dir: Path) -> tuple[No
             CHECKS[launch.name](values)
         except ParameterError as err:
             raise ParameterError(f"--param {launch.name}:{err.key}", err.value, err.allowed) from None
-        out.append(NodeLaunch(launch.name, launch.namespace, launch.config, tuple(given.items()), launch.remaps))
-    return tuple(out)
+        out[launch.fqn] = NodeLaunch(launch.name, launch.namespace, launch.config, tuple(given.items()),
+                                     launch.remaps)
+    return tuple(out[launch.fqn] for launch in launches)
