@@ -373,3 +373,33 @@ def test_enospc_in_the_writer_thread_keeps_the_complete_chunks(tmp_path: Path,
     for topic in TOPICS:
         assert 0 < len(got[topic]) < len(want[topic])
         assert got[topic] == want[topic][:len(got[topic])]
+
+
+def test_the_writer_keeps_its_chunk_list_packed() -> None:
+    """A recorder's hour holds ~40 000 chunks: their index costs < 200 B each and says what the objects said."""
+    import tracemalloc
+
+    from shear_cell.recording import mcap_format as fmt
+    from shear_cell.recording.mcap_writer import _ChunkLog
+
+    rng = np.random.default_rng(5)
+    infos = []
+    for k in range(20_000):
+        cid = int(rng.integers(1, 7))
+        counts = {cid: int(rng.integers(0, 1000))} if k % 7 else {cid: 0, 9: int(rng.integers(1, 5))}
+        start = 1_000_000 * k + int(rng.integers(0, 1000))
+        infos.append(fmt.ChunkInfo(start, start + int(rng.integers(0, 10**6)), 4096 * k, 3000,
+                                   dict.fromkeys(counts, 4096 * k + 3000), 40, "zstd", 2900, 9000, counts))
+    tracemalloc.start()
+    log = _ChunkLog()
+    for info in infos:
+        log.append(info)
+    size, _ = tracemalloc.get_traced_memory()
+    tracemalloc.stop()
+    assert size / len(infos) < 200                                   # bytes per chunk (the objects: ~1 kB)
+    assert log.statistics() == fmt.Statistics.of(infos)
+    assert (log.index_records(), len(log)) == fmt.chunk_index(infos)
+    for _ in range(3):                                               # a full disk gives up the newest chunks
+        assert log.pop() == infos.pop().offset
+    assert log.statistics() == fmt.Statistics.of(infos)
+    assert (log.index_records(), len(log)) == fmt.chunk_index(infos)

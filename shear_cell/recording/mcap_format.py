@@ -33,6 +33,7 @@ __all__ = [
     "SchemaInfo",
     "Statistics",
     "channel_record",
+    "chunk_index",
     "chunk_record_head",
     "data_end_record",
     "header_record",
@@ -241,8 +242,13 @@ class Statistics:
         return Statistics(total, start, end, counts)
 
 
+def chunk_index(chunks: Sequence[ChunkInfo]) -> tuple[bytes, int]:
+    """The Chunk Index records of ``chunks`` and their number (for :func:`summary_and_footer`)."""
+    return b"".join(c.index_record() for c in chunks), len(chunks)
+
+
 def summary_and_footer(summary_start: int, schemas: Sequence[SchemaInfo], channels: Sequence[ChannelInfo],
-                       chunks: Sequence[ChunkInfo], metadata: Sequence[tuple[int, int, str]],
+                       chunk_index: tuple[bytes, int], metadata: Sequence[tuple[int, int, str]],
                        stats: Statistics) -> bytes:
     """Summary section, summary offsets, footer and trailing magic.
 
@@ -251,19 +257,22 @@ def summary_and_footer(summary_start: int, schemas: Sequence[SchemaInfo], channe
     summary_start : int
         File offset where the returned bytes will be written (right after
         the Data End record).
+    chunk_index : (bytes, int)
+        The Chunk Index records of the file's chunks, concatenated, and how
+        many there are (:func:`chunk_index` builds it from ChunkInfo).
     metadata : sequence of (offset, length, name)
         Metadata records of the data section (for Metadata Index records).
     """
     groups: list[tuple[int, bytes]] = [
         (OP.SCHEMA, b"".join(schema_record(s) for s in schemas)),
         (OP.CHANNEL, b"".join(channel_record(c) for c in channels)),
-        (OP.CHUNK_INDEX, b"".join(c.index_record() for c in chunks)),
+        (OP.CHUNK_INDEX, chunk_index[0]),
         (OP.METADATA_INDEX, b"".join(record(OP.METADATA_INDEX, struct.pack("<QQ", off, length) + _string(name))
                                      for off, length, name in metadata)),
     ]
     counts = b"".join(_U16.pack(cid) + _U64.pack(n) for cid, n in sorted(stats.channel_counts.items()))
     groups.append((OP.STATISTICS, record(OP.STATISTICS, struct.pack(
-        "<QHIIII", stats.message_count, len(schemas), len(channels), 0, len(metadata), len(chunks))
+        "<QHIIII", stats.message_count, len(schemas), len(channels), 0, len(metadata), chunk_index[1])
         + _U64.pack(stats.start) + _U64.pack(stats.end) + _U32.pack(len(counts)) + counts)))
     parts: list[bytes] = []
     offsets: list[bytes] = []

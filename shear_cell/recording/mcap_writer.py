@@ -53,6 +53,7 @@ import queue
 import threading
 import time
 import zlib
+from array import array
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -122,6 +123,74 @@ class _ChunkJob:
     counts: dict[int, int]
 
 
+
+class _ChunkLog:
+    """The chunks written so far, packed (about 160 bytes per chunk, not ~770 bytes of Python objects).
+
+    A recorder's bag in per-topic chunks holds ~11 chunks per second of
+    recording; a list of :class:`~shear_cell.recording.mcap_format.ChunkInfo`
+    objects grew its memory by ~40 MB per hour. Kept here: each chunk's
+    Chunk Index record (bytes, as the summary needs it), its start and end
+    log times, file offset and message counts per channel, in typed arrays.
+    """
+
+    def __init__(self) -> None:
+        self._index = bytearray()
+        self._index_ends = array("Q")
+        self._start = array("q")
+        self._end = array("q")
+        self._offset = array("Q")
+        self._messages = array("Q")
+        self._count_ends = array("Q")
+        self._cids = array("H")
+        self._ns = array("Q")
+        self._totals: dict[int, int] = {}
+
+    def __len__(self) -> int:
+        return len(self._offset)
+
+    def append(self, info: fmt.ChunkInfo) -> None:
+        """Add one written chunk."""
+        self._index += info.index_record()
+        self._index_ends.append(len(self._index))
+        self._start.append(info.start)
+        self._end.append(info.end)
+        self._offset.append(info.offset)
+        self._messages.append(sum(info.counts.values()))
+        for cid, n in info.counts.items():
+            self._cids.append(cid)
+            self._ns.append(n)
+            self._totals[cid] = self._totals.get(cid, 0) + n
+        self._count_ends.append(len(self._cids))
+
+    def pop(self) -> int:
+        """Forget the newest chunk; return its file offset (bytes)."""
+        offset = self._offset.pop()
+        for arr in (self._index_ends, self._start, self._end, self._messages, self._count_ends):
+            arr.pop()
+        keep_index = self._index_ends[-1] if self._index_ends else 0
+        del self._index[keep_index:]
+        keep = self._count_ends[-1] if self._count_ends else 0
+        for cid, n in zip(self._cids[keep:], self._ns[keep:], strict=True):
+            self._totals[cid] -= n
+        del self._cids[keep:]
+        del self._ns[keep:]
+        return offset
+
+    def index_records(self) -> bytes:
+        """The Chunk Index records of every chunk, in order."""
+        return bytes(self._index)
+
+    def statistics(self) -> fmt.Statistics:
+        """Messages per channel and log-time range (ns) of the chunks that hold messages."""
+        messages = np.frombuffer(self._messages, dtype=np.uint64) if len(self) else np.zeros(0, np.uint64)
+        full = messages > 0
+        start = int(np.frombuffer(self._start, dtype=np.int64)[full].min()) if full.any() else 0
+        end = int(np.frombuffer(self._end, dtype=np.int64)[full].max()) if full.any() else 0
+        counts = {cid: n for cid, n in self._totals.items() if n}
+        return fmt.Statistics(sum(counts.values()), start, end, counts)
+
+
 class McapFileWriter:
     """Write one MCAP file (profile ``ros2``), crash-safe and chunk-compressed.
 
@@ -173,7 +242,7 @@ class McapFileWriter:
         self._good_end = 0  # end of the last complete record group (what survives a failed write)
         self._error: OSError | None = None
         self._closed = False
-        self._chunks: list[fmt.ChunkInfo] = []
+        self._chunks = _ChunkLog()
         self.schemas: list[fmt.SchemaInfo] = []
         self.channels: list[fmt.ChannelInfo] = []
         self._metadata: list[tuple[str, dict[str, str]]] = []
@@ -474,7 +543,7 @@ class McapFileWriter:
         if self._fsync:
             os.fsync(self._fd)
         self._chunks.append(fmt.ChunkInfo(job.start, job.end, offset, length, offsets, at - offset - length,
-                                        self.compression, len(packed), len(raw), job.counts))
+                                          self.compression, len(packed), len(raw), job.counts))
 
     def _stop_thread(self) -> None:
         if self._thread is not None and self._queue is not None:
@@ -496,7 +565,8 @@ class McapFileWriter:
             meta_index.append((self._pos + len(data), len(rec), name))
             data += rec
         data += fmt.data_end_record()
-        data += fmt.summary_and_footer(self._pos + len(data), self.schemas, self.channels, self._chunks,
+        data += fmt.summary_and_footer(self._pos + len(data), self.schemas, self.channels,
+                                       (self._chunks.index_records(), len(self._chunks)),
                                      meta_index, self.statistics)
         self._emit(bytes(data))
         if self._fsync:
@@ -519,7 +589,7 @@ class McapFileWriter:
                 if self._metadata:  # the rosbag2 metadata record is optional: make room without it
                     self._metadata = []
                 elif self._chunks:  # then give up the newest chunks until the summary fits
-                    self._good_end = self._chunks.pop().offset
+                    self._good_end = self._chunks.pop()
                     dropped += 1
                 else:
                     break
@@ -527,7 +597,7 @@ class McapFileWriter:
             with contextlib.suppress(OSError):
                 self._cut()
         os.close(self._fd)
-        stats = fmt.Statistics.of(self._chunks)
+        stats = self._chunks.statistics()
         raise StorageFullError(self.path, cause, finished, stats.message_count, stats.end, dropped)
 
     def close(self, serialized_metadata: str | None = None) -> None:
@@ -563,14 +633,14 @@ class McapFileWriter:
         os.close(self._fd)
 
     @property
-    def chunks(self) -> list[fmt.ChunkInfo]:
+    def chunk_count(self) -> int:
         """Chunks written so far (complete only after close)."""
-        return list(self._chunks)
+        return len(self._chunks)
 
     @property
     def statistics(self) -> fmt.Statistics:
         """Messages per channel and time range of the chunks in the file (exact after close)."""
-        stats = fmt.Statistics.of(self._chunks)
+        stats = self._chunks.statistics()
         return fmt.Statistics(stats.message_count, stats.start, stats.end,
                             {c.id: stats.channel_counts.get(c.id, 0) for c in self.channels})
 

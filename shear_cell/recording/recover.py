@@ -396,7 +396,7 @@ def _recover_mcap(path: Path) -> tuple[_Scan, int, bool]:
         stats = fmt.Statistics(stats.message_count + scan.loose_messages, stats.start, stats.end,
                                {c.id: stats.channel_counts.get(c.id, 0) for c in channels})
         tail += fmt.summary_and_footer(pos, sorted(scan.schemas.values(), key=lambda s: s.id), channels,
-                                       scan.chunks, scan.metadata, stats)
+                                       fmt.chunk_index(scan.chunks), scan.metadata, stats)
         view = memoryview(bytes(tail))
         while view:
             view = view[os.write(fd, view):]
