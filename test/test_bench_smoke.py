@@ -90,6 +90,12 @@ def test_protocol_tolerates_missing_failing_and_old_scripts(fake_tree: Path) -> 
     assert "## It works" in report and "It still works" not in report and "**Failed** (exit code 3)" in report
     runs = json.loads((full / "report" / "_runs.json").read_text())
     assert runs["bench_ok"]["status"] == "ok" and runs["bench_fail"]["status"] == "failed"
+    # a script that exists but was not run for this report is said to be so (not "does not exist")
+    part = fake_tree / "part"
+    proc = subprocess.run([sys.executable, str(fake_tree / "bench" / "run"), "--out", str(part), "--only", "fail"],
+                          capture_output=True, text=True, env=_env(), timeout=120, check=False)
+    assert "## bench_ok\n\nNot run for this report (`bench/run --only bench_ok` adds it)" in \
+        (part / "REPORT.md").read_text()
     bad = subprocess.run([sys.executable, str(fake_tree / "bench" / "run"), "--only", "nosuch"],
                          capture_output=True, text=True, env=_env(), timeout=60, check=False)
     assert bad.returncode == 2 and "unknown benchmark" in bad.stderr
