@@ -28,17 +28,21 @@ from __future__ import annotations
 
 import json
 import math
+from functools import partial
 
 import numpy as np
 import pytest
 
+from shear_cell.analysis import pipeline
 from shear_cell.analysis.friction_fit import fit_friction_likelihood
 from shear_cell.analysis.options import AnalysisOptions
-from shear_cell.analysis.pipeline import analyze_bag
 from shear_cell.estimator.resample import resample_on_angle
-from shear_cell.offline import simulate_to_bag
+from shear_cell.offline import simulate_encoder, simulate_to_bag
 from shear_cell.plate.simulator import Simulator
 from shear_cell.scenes import load_scene
+
+#: the analysis as ``shear-cell analyze`` runs it: with the simulator for the bootstrap bias correction
+analyze_bag = partial(pipeline.analyze_bag, simulate=simulate_encoder)
 
 TAU0, GAMMA, OMEGA0, D, A = 0.2, 0.5, 0.01, 4e-4, 2.0
 FAST = ["integrator.dt=0.001"]
@@ -169,6 +173,10 @@ def test_bootstrap_removes_the_estimator_bias(bags, rough) -> None:
     off = analyze_bag(bags["rough"], options=AnalysisOptions(friction_bias_correction="none"))
     assert off.to_flat()["friction.likelihood.bias_correction"] == "none"
     assert raw == off.likelihood.D
+    # without the simulator (the analysis does not import it) the same fit comes out uncorrected, and says so
+    plain = pipeline.analyze_bag(bags["rough"])
+    assert plain.likelihood is not None and raw == plain.likelihood.D
+    assert any("no simulate callable given" in n for n in plain.notes), plain.notes
 
 
 def test_all_five_parameters_on_a_record_of_many_correlation_angles(bags) -> None:

@@ -65,6 +65,26 @@ def _imports(path: Path) -> Iterator[str]:
                 yield sub if sub in MODULES else node.module
 
 
+def _named_modules(path: Path) -> Iterator[str]:
+    """Modules of the package named by a string (``importlib.import_module("shear_cell.x")``): a dependency too."""
+    tree = ast.parse(path.read_text(), str(path))
+    docstrings = {id(n.body[0].value) for n in ast.walk(tree)
+                  if isinstance(n, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef))
+                  and n.body and isinstance(n.body[0], ast.Expr) and isinstance(n.body[0].value, ast.Constant)}
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Constant) and isinstance(node.value, str) and id(node) not in docstrings \
+                and "." in node.value and node.value in MODULES:
+            yield node.value
+
+
+#: Run-time lookups by name that the layering allows, each with its reason (docs/ARCHITECTURE.md).
+LATE_BOUND: dict[tuple[str, str], str] = {
+    ("shear_cell.scenes.schema", "shear_cell.plate.simulator"):
+        "validate_scene applies the model's own dt rule (check_integrable) when the model package is there",
+    ("shear_cell.scenes.schema", "shear_cell.plate"): "the same lookup, the package's re-export",
+}
+
+
 def _package(module: str) -> str:
     parts = module.split(".")
     if len(parts) == 1:
@@ -83,6 +103,16 @@ def test_packages_import_only_their_lower_layers() -> None:
     bad = sorted(f"{m} imports {t}" for m, ts in GRAPH.items() for t in ts
                  if _package(t) != _package(m) and _package(t) not in ALLOWED[_package(m)])
     assert not bad, "layering violations:\n" + "\n".join(bad)
+
+
+def test_no_module_looked_up_by_name_against_the_layering() -> None:
+    """A module imported by its name at run time is a dependency the import statements do not show."""
+    bad = sorted(f"{m} names {t}" for m, p in MODULES.items() for t in _named_modules(p)
+                 if _package(t) != _package(m) and _package(t) not in ALLOWED[_package(m)]
+                 and (m, t) not in LATE_BOUND)
+    assert not bad, "run-time imports against the layering:\n" + "\n".join(bad)
+    found = {(m, t) for m, p in MODULES.items() for t in _named_modules(p)}
+    assert set(LATE_BOUND) <= found, f"stale LATE_BOUND entries: {set(LATE_BOUND) - found}"
 
 
 def test_rclpy_only_in_nodes() -> None:

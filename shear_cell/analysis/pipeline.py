@@ -15,7 +15,6 @@ A thin orchestrator of the stages in :mod:`shear_cell.analysis.stages`:
 """
 from __future__ import annotations
 
-import importlib
 import itertools
 import json
 import math
@@ -493,13 +492,6 @@ def _missing_constants(opts: AnalysisOptions, scene: Any) -> list[str]:
     return need
 
 
-def _default_simulate() -> Simulate:
-    """``shear_cell.offline.simulate_encoder``, looked up at run time (transitional default: callers should
-    pass ``simulate`` so that the analysis does not depend on the simulator)."""
-    fn: Simulate = importlib.import_module("shear_cell.offline").simulate_encoder
-    return fn
-
-
 def analyze_bag(path: str | Path, *, options: AnalysisOptions | None = None, encoder_topic: str = ENCODER_TOPIC,
                 joints: tuple[str, str] = ("motor", "plate"), torque_topic: str | None = None,
                 progress: Callable[[int, int], None] | None = None,
@@ -529,8 +521,10 @@ def analyze_bag(path: str | Path, *, options: AnalysisOptions | None = None, enc
         ``progress(done, total)`` in messages.
     simulate : callable, optional
         ``simulate(scene, seed, duration)`` -> (ground truth, encoder samples)
-        chunks for the likelihood's bootstrap bias correction (e.g.
-        ``shear_cell.offline.simulate_encoder``); default: that function.
+        chunks for the likelihood's bootstrap bias correction
+        (``shear_cell.offline.simulate_encoder``; the analysis does not import
+        the simulator). Without it the friction likelihood is not
+        bias-corrected and ``notes`` says so, as for a bag without a scene.
 
     Raises
     ------
@@ -589,13 +583,18 @@ def analyze_bag(path: str | Path, *, options: AnalysisOptions | None = None, enc
 
         cb = (lambda n: progress(n, total)) if progress is not None else None
         corrector = None
-        if opts.friction_bias_correction == "bootstrap" and scene is not None:
-            corrector = corrector_for(scene, bag.seed, opts, simulate or _default_simulate())
+        no_simulate = opts.friction_bias_correction == "bootstrap" and scene is not None and simulate is None
+        if opts.friction_bias_correction == "bootstrap" and scene is not None and simulate is not None:
+            corrector = corrector_for(scene, bag.seed, opts, simulate)
         res = analyze_chunks(gen(), kappa=float(kappa), inertia=float(inertia), rate=float(rate), options=opts,
                              resolution=resolution, scene=flat_scene, progress=cb, bias_corrector=corrector,
                              seed=bag.seed)
         if opts.friction_bias_correction == "bootstrap" and scene is None and res.likelihood is not None:
             note = "friction likelihood: no bias correction (the bag carries no scene to simulate the bootstrap from)"
+            res = replace(res, notes=(*res.notes, note))
+        if no_simulate and res.likelihood is not None:
+            note = ("friction likelihood: no bias correction (no simulate callable given: "
+                    "analyze_bag(..., simulate=shear_cell.offline.simulate_encoder))")
             res = replace(res, notes=(*res.notes, note))
         return replace(res, recorded_torque=recorded) if recorded is not None else res
 
