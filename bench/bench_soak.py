@@ -54,40 +54,6 @@ NODES = ("motor", "plate_sim", "encoder", "torque_estimator", "statistics", "rec
 GROWTH_TARGET_MB = 10.0
 
 
-def node_pids(parent: int) -> dict[str, int]:
-    """Node processes started by ``parent`` (bringup): node name -> pid."""
-    out: dict[str, int] = {}
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            stat = (entry / "stat").read_text()
-            ppid = int(stat.rsplit(")", 1)[1].split()[1])
-            if ppid != parent:
-                continue
-            argv = (entry / "cmdline").read_bytes().split(b"\0")
-        except (OSError, ValueError, IndexError):
-            continue
-        words = [w.decode(errors="replace") for w in argv if w]
-        for word in words[:3]:
-            name = word.rsplit("/", 1)[-1].rsplit(".", 1)[-1]
-            if name in NODES:
-                out[name] = int(entry.name)
-                break
-    return out
-
-
-def rss_mb(pid: int) -> float | None:
-    """Resident memory of a process (MB = 2**20 bytes), None when it is gone."""
-    try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024.0
-    except (OSError, ValueError):
-        return None
-    return None
-
-
 def soak(duration: float, rtf: float, work: Path, domain: int, sample: float,
          extra: Sequence[str] = ()) -> dict[str, object]:
     """Run bringup and sample every node's RSS; returns the raw record of the run."""
@@ -105,8 +71,8 @@ def soak(duration: float, rtf: float, work: Path, domain: int, sample: float,
         sim_log = Path(f"{bag}.logs") / "plate_sim.log"
         while proc.poll() is None:
             now = time.monotonic() - t0
-            pids = node_pids(proc.pid)
-            row = {name: mb for name, pid in pids.items() if (mb := rss_mb(pid)) is not None}
+            pids = benchlib.node_pids(proc.pid, NODES)
+            row = {name: mb for name, pid in pids.items() if (mb := benchlib.rss_mb(pid)) is not None}
             if row:
                 samples.append((now, row))
             if started is None and sim_log.is_file() and "simulation started" in sim_log.read_text(errors="replace"):
@@ -187,7 +153,7 @@ def main() -> int:
     ap.add_argument("--json", type=Path, default=ROOT / "bench" / "out" / "bench_soak.json")
     args = ap.parse_args()
     if args.smoke:
-        mb = rss_mb(os.getpid())
+        mb = benchlib.rss_mb(os.getpid())
         body = (f"Soak of the node graph: not run with --smoke (memory sampling checked on this process: "
                 f"{mb:.1f} MB).")
         benchlib.write_section(args.report, __file__, "Soak of the node graph (bench_soak)", body)

@@ -144,3 +144,39 @@ def write_section(report: Path | None, script: str | Path, title: str, body: str
     elif tpath.exists():
         tpath.unlink()
     return path
+
+
+def node_pids(parent: int, names: Sequence[str]) -> dict[str, int]:
+    """Processes whose parent is ``parent`` (e.g. a bringup) running one of the node executables ``names``.
+
+    Returns node name -> pid, from ``/proc`` (Linux): the executable is
+    recognised in the first three words of the command line, by its base
+    name or the last component of a dotted module path.
+    """
+    out: dict[str, int] = {}
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            if int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1]) != parent:
+                continue
+            words = [w.decode(errors="replace") for w in (entry / "cmdline").read_bytes().split(b"\0") if w]
+        except (OSError, ValueError, IndexError):
+            continue
+        for word in words[:3]:
+            name = word.rsplit("/", 1)[-1].rsplit(".", 1)[-1]
+            if name in names:
+                out[name] = int(entry.name)
+                break
+    return out
+
+
+def rss_mb(pid: int) -> float | None:
+    """Resident memory (VmRSS) of a process in MB (2**20 bytes); None when it is gone."""
+    try:
+        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+            if line.startswith("VmRSS:"):
+                return int(line.split()[1]) / 1024.0
+    except (OSError, ValueError):
+        return None
+    return None

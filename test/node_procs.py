@@ -20,6 +20,10 @@ from typing import IO, Any
 
 ROOT = Path(__file__).resolve().parents[1]
 EXE_DIR = ROOT / "install" / "shear_cell" / "lib" / "shear_cell"
+if str(ROOT / "bench") not in sys.path:   # the benchmarks' /proc helpers, shared with bench_soak
+    sys.path.insert(0, str(ROOT / "bench"))
+
+from benchlib import node_pids, rss_mb  # noqa: E402, F401 (rss_mb: re-exported for the tests)
 
 
 def node_env(tmp: Path, domain: int) -> dict[str, str]:
@@ -143,22 +147,7 @@ NODE_NAMES = ("motor", "plate_sim", "encoder", "torque_estimator", "statistics",
 
 def children(parent: int) -> dict[str, int]:
     """Node processes whose parent is ``parent`` (e.g. a bringup): node name -> pid."""
-    out: dict[str, int] = {}
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            if int((entry / "stat").read_text().rsplit(")", 1)[1].split()[1]) != parent:
-                continue
-            words = [w.decode(errors="replace") for w in (entry / "cmdline").read_bytes().split(b"\0") if w]
-        except (OSError, ValueError, IndexError):
-            continue
-        for word in words[:3]:
-            name = word.rsplit("/", 1)[-1].rsplit(".", 1)[-1]
-            if name in NODE_NAMES:
-                out[name] = int(entry.name)
-                break
-    return out
+    return node_pids(parent, NODE_NAMES)
 
 
 def alive(pid: int) -> bool:
@@ -168,17 +157,6 @@ def alive(pid: int) -> bool:
     except (OSError, IndexError):
         return False
     return state != "Z"
-
-
-def rss_mb(pid: int) -> float | None:
-    """Resident memory (VmRSS) of a process in MB (2**20 bytes); None when it is gone."""
-    try:
-        for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
-                return int(line.split()[1]) / 1024.0
-    except (OSError, ValueError):
-        return None
-    return None
 
 
 def bringup_env(tmp: Path) -> dict[str, str]:
