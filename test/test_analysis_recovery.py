@@ -179,6 +179,7 @@ def test_bootstrap_removes_the_estimator_bias(bags, rough) -> None:
     assert any("no simulate callable given" in n for n in plain.notes), plain.notes
 
 
+@pytest.mark.slow  # ~25 s: a long record analysed with the bootstrap correction
 def test_all_five_parameters_on_a_record_of_many_correlation_angles(bags) -> None:
     """phi_c = 0.05 rad and 20 rad of travel: a is resolved (sd ~7 %) and every parameter is within
     the issue's bounds except gamma, whose seed-to-seed spread at this length (~3 %) needs the bench's

@@ -441,6 +441,7 @@ def _complete_tail(bag: Path) -> None:
     assert np.array_equal(est, enc) and np.array_equal(vel, enc), (est.size, enc.size)
 
 
+@pytest.mark.slow  # shares a ~60 s fixture of three graph runs
 def test_sigkill_of_bringup_leaves_no_node_running_and_a_finished_bag(bringup_ends):
     res = bringup_ends["c"]
     assert not res["orphans"], f"still running {res['gone_after']:.1f} s after bringup's death: {res['orphans']}"
@@ -454,6 +455,7 @@ def test_sigkill_of_bringup_leaves_no_node_running_and_a_finished_bag(bringup_en
     _complete_tail(res["bag"])   # all stopped at once, and still nothing lost
 
 
+@pytest.mark.slow  # shares a ~60 s fixture of three graph runs
 def test_ctrl_c_twice_stops_cleanly_one_sigint_per_node(bringup_ends):
     res = bringup_ends["d"]
     out = res["out"]
@@ -472,6 +474,7 @@ def test_ctrl_c_twice_stops_cleanly_one_sigint_per_node(bringup_ends):
     _complete_tail(res["bag"])
 
 
+@pytest.mark.slow  # shares a ~60 s fixture of three graph runs
 def test_ctrl_c_under_launch_stops_every_node_at_once_and_loses_nothing(bringup_ends):
     """ros2 launch's order: one SIGINT to every node at the same moment (not bringup's order, the
     recorder last); every node stops cleanly, none hurried, and the bag holds everything."""
