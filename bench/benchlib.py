@@ -117,6 +117,29 @@ def save_figure(fig: Any, report: Path | None, filename: str, alt: str) -> str:
     return f"![{alt}]({filename})"
 
 
+def _portable(args: Sequence[str]) -> list[str]:
+    """``args`` with every absolute path outside the repository replaced by a placeholder (``PATH``).
+
+    The rerun command goes into a committed report: no machine path in it.
+    """
+    def one(value: str) -> str:
+        if not value.startswith("/"):
+            return value
+        try:
+            return str(Path(value).resolve().relative_to(ROOT))
+        except ValueError:
+            return "PATH"
+
+    out = []
+    for a in args:
+        if a.startswith("--") and "=" in a:
+            key, _, value = a.partition("=")
+            out.append(f"{key}={one(value)}")
+        else:
+            out.append(one(a))
+    return out
+
+
 def write_section(report: Path | None, script: str | Path, title: str, body: str, *,
                   command: str | None = None, targets: Sequence[Target] = ()) -> Path | None:
     """Write ``report/<script stem>.md`` (and the targets JSON); no-op without ``--report``.
@@ -134,7 +157,7 @@ def write_section(report: Path | None, script: str | Path, title: str, body: str
         if "--report" in args:
             i = args.index("--report")
             del args[i:i + 2]
-        command = rerun_command(script, [*args, "--report", "DIR"])
+        command = rerun_command(script, [*_portable(args), "--report", "DIR"])
     text = f"## {title}\n\n{body.strip()}\n\nRerun: `{command}`\n"
     path = report / f"{stem}.md"
     path.write_text(text, encoding="utf8")

@@ -118,3 +118,14 @@ def test_bench_run_smoke(tmp_path: Path) -> None:
     for name in ran:
         assert (tmp_path / "report" / f"{name}.md").read_text().startswith("## ")
         assert "Rerun: `python bench/" in report
+
+
+def test_rerun_commands_carry_no_machine_path() -> None:
+    """The rerun line of a committed section names paths in the repository relatively, others as PATH."""
+    sys.path.insert(0, str(ROOT / "bench"))
+    try:
+        import benchlib
+    finally:
+        sys.path.remove(str(ROOT / "bench"))
+    args = ["--out", "/tmp/x/y", f"--json={ROOT}/bench/out/a.json", "--seeds", "200", f"{ROOT}/bench/out/z"]
+    assert benchlib._portable(args) == ["--out", "PATH", "--json=bench/out/a.json", "--seeds", "200", "bench/out/z"]
