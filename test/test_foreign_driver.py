@@ -90,7 +90,8 @@ def foreign(tmp_path_factory):
             for label in ("torque_estimator", "statistics"):
                 assert nodes.wait_log(label, "ready: all endpoints matched", 120, probe.spin), nodes.log(label)
             assert probe.spin_until(lambda: pub.get_subscription_count() >= 1
-                                    and node.count_publishers("torque/estimate") >= 1, 60)
+                                    and node.count_publishers("torque/estimate") >= 1
+                                    and node.count_publishers("statistics/slip_event") >= 1, 60)
             probe.spin_until(lambda: False, 1.0)   # discovery is not symmetric: let both ends match
             t0_ns = time.time_ns() // 1_000_000 * 1_000_000   # wall-clock stamps, 1 ms apart
             n = round(DURATION * RATE)

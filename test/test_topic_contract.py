@@ -89,13 +89,30 @@ def _ours(names_types, infrastructure):
     return {(n, t) for n, types in names_types for t in types if n not in infrastructure}
 
 
+def _endpoints(graph, name: str, infra: set[str]) -> tuple[set, set] | None:
+    """The node's publishers and subscribers as the probe sees them; None while it is not discovered."""
+    from rclpy._rclpy_pybind11 import NodeNameNonExistentError
+    try:
+        return (_ours(graph.get_publisher_names_and_types_by_node(name, NS), infra),
+                _ours(graph.get_subscriber_names_and_types_by_node(name, NS), infra))
+    except NodeNameNonExistentError:
+        return None
+
+
 def test_nodes_publish_and_subscribe_exactly_the_contract(graph):
     infra = set(topics.infrastructure_topics())
     for name in NODE_NAMES:
         want_pub = {(resolved(s), s.type) for s in topics.topics().values() if name in s.producers}
         want_sub = {(resolved(s), s.type) for s in topics.topics().values() if name in s.consumers}
-        got_pub = _ours(graph.get_publisher_names_and_types_by_node(name, NS), infra)
-        got_sub = _ours(graph.get_subscriber_names_and_types_by_node(name, NS), infra)
+        # the probe is a participant of its own: it may still be discovering a node's endpoints
+        # (a node or endpoint seen late) although the graph runs; wait for them, then compare
+        end = time.monotonic() + 30
+        got = _endpoints(graph, name, infra)
+        while got != (want_pub, want_sub) and time.monotonic() < end:
+            time.sleep(0.2)
+            got = _endpoints(graph, name, infra)
+        assert got is not None, f"{name} never discovered under {NS}"
+        got_pub, got_sub = got
         assert got_pub == want_pub, (name, got_pub ^ want_pub)
         assert got_sub == want_sub, (name, got_sub ^ want_sub)
 
