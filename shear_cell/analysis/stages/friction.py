@@ -135,6 +135,11 @@ def smoothing_multiple(grid_v: np.ndarray, step: float, *, rate: float, window: 
     return max(1, math.ceil(smooth / (FRICTION_SMOOTHING_STEPS * step)))
 
 
+def _on_ridge(fit: LikelihoodFit) -> bool:
+    """The fit ran to the a -> 0 ridge: fewer than MIN_FIT_CORRELATION_ANGLES correlation angles in its span."""
+    return fit.a * fit.angle_span < MIN_FIT_CORRELATION_ANGLES
+
+
 def fit_ranges(data: LikelihoodData, fit: LikelihoodFit, m: int, max_points: int) -> FitRanges:
     """The physical ranges (:class:`~shear_cell.analysis.bootstrap.FitRanges`) of ``fit`` from the grid points
     it was fitted to (every m-th, the first ``max_points``)."""
@@ -198,8 +203,7 @@ class FrictionPoint:
     def tau_d_fit(self, bins: VelocityBins, vmax: float, landscape_law: str | None) -> FrictionFit | None:
         """The friction law tau_s is formed with: the likelihood's when its model holds, else the binned fit."""
         lik = self.likelihood_fit
-        if (lik is not None and landscape_law in (None, "ou", "none") and lik.gamma >= 0
-                and lik.a * lik.angle_span >= MIN_FIT_CORRELATION_ANGLES):
+        if lik is not None and landscape_law in (None, "ou", "none") and lik.gamma >= 0 and not _on_ridge(lik):
             fb = self.binned_fit
             return lik.friction(fb.bins if fb is not None else bins, bool(lik.omega0 < vmax))
         return self.binned_fit
@@ -236,7 +240,7 @@ def friction_point(bins: VelocityBins, grid_v: np.ndarray, lik_data: LikelihoodD
     try:
         raw, m = fit_likelihood(lik_data, grid_v, inertia=inertia, rate=rate, threshold=threshold, window=window,
                                 opts=opts, start=_start(fb))
-        if raw.a * raw.angle_span < MIN_FIT_CORRELATION_ANGLES and _start(fb) is not None:
+        if _on_ridge(raw) and _start(fb) is not None:
             # on the a -> 0 ridge (a local optimum): once more from the data's own start, keep the better
             again, _ = fit_likelihood(lik_data, grid_v, inertia=inertia, rate=rate, threshold=threshold,
                                       window=window, opts=opts, m=m)
@@ -248,7 +252,7 @@ def friction_point(bins: VelocityBins, grid_v: np.ndarray, lik_data: LikelihoodD
         notes.append(f"friction likelihood: grid step {raw.step:.3g} rad ({m} x friction_grid_step: the estimator "
                      "smooths over several steps at the 90th-percentile velocity)")
     lik, bc = raw, None
-    ridge = raw.a * raw.angle_span < MIN_FIT_CORRELATION_ANGLES
+    ridge = _on_ridge(raw)
     if ridge and bias_corrector is not None:
         notes.append(f"friction likelihood: no bias correction (the fit ran to the a -> 0 ridge: a = {raw.a:.3g} 1/rad "
                      f"over {raw.angle_span:.3g} rad)")
@@ -424,7 +428,7 @@ def _gate_likelihood(lik: LikelihoodFit, plan: BlockPlan, vmax: float, landscape
         why = (f"likelihood fit: the estimator noise {lik.noise_std:.3g} N m is below {MIN_STRENGTH_RATIO:g} x the "
                f"landscape's innovation per grid step {innov:.3g} N m: driven to its bound 0")
         land["noise_std"] = land["noise_std"].gate(False, "at_bound", why)
-    if lik.a * lik.angle_span < MIN_FIT_CORRELATION_ANGLES:
+    if _on_ridge(lik):
         why = (f"the likelihood fit ran to the a -> 0 ridge (a = {lik.a:.3g} 1/rad: fewer than "
                f"{MIN_FIT_CORRELATION_ANGLES:g} correlation angles in its {lik.angle_span:.3g} rad; tau0 "
                f"{lik.tau0:.4g} N m trades against the landscape's level): a bound, not a measurement")
