@@ -178,7 +178,7 @@ class Heartbeat:
                 extra = self.detail()
             except Exception as err:  # a detail that cannot be read (yet) must not end the run
                 extra = f"({type(err).__name__})"
-            self._say(f": {time.monotonic() - self._t0:.0f} s{', ' + extra if extra else ''}")
+            self._say(f": {self.elapsed:.0f} s{', ' + extra if extra else ''}")
 
     @property
     def elapsed(self) -> float:

@@ -16,7 +16,7 @@ from typing import Any
 from shear_cell.errors import ParameterError
 from shear_cell.progress import Heartbeat
 
-__all__ = ["Heartbeat", "load_options", "make_out_dir", "parse_joints", "register", "run"]
+__all__ = ["load_options", "make_out_dir", "parse_joints", "register", "run"]
 
 
 def register(subparsers: Any) -> None:
