@@ -43,16 +43,10 @@ from typing import IO, Any
 
 from shear_cell.errors import ParameterError
 from shear_cell.graph import GRAPH, STOP_ORDER, Experiment, NodeLaunch, NodeSpec, node, plan
-from shear_cell.nodes.stopping import PARENT_ENV
+from shear_cell.nodes.stopping import PARENT_ENV, PEER_LOST_EXIT, RECORDING_FAILED_EXIT
 from shear_cell.recording.topics import normalize_namespace
 from shear_cell.seeds import check_seed
 from shear_cell.share import share_path
-
-PEER_LOST_EXIT = 3
-"""plate_sim's exit code when it ended the run because a peer was lost (shear_cell.nodes.plate_sim)."""
-
-RECORDING_FAILED_EXIT = 4
-"""The recorder's exit code when it could not write (shear_cell.nodes.recorder)."""
 
 STOP_TIMEOUT = 30.0
 """Wall seconds a node gets to exit after SIGINT before SIGTERM, then SIGKILL."""

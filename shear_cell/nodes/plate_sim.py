@@ -64,6 +64,7 @@ from shear_cell.nodes import tables
 from shear_cell.nodes.base import ShearCellNode
 from shear_cell.nodes.entry import run
 from shear_cell.nodes.flow import PeerTable
+from shear_cell.nodes.stopping import PEER_LOST_EXIT
 from shear_cell.plate.commands import CommandFollower
 from shear_cell.plate.simulator import GroundTruth, Simulator
 from shear_cell.recording.messages import joint_state_cdr
@@ -73,8 +74,6 @@ from shear_cell.stamps import NS_PER_S, ns_to_s, s_to_ns
 
 GT_NAMES = ("motor", "spring", "plate")
 FRICTION_NAMES = ("tau_d", "tau_s")
-PEER_LOST_EXIT = 3
-"""Exit code of plate_sim when it ended the run because a paced peer was lost."""
 FUTURE_COMMAND_S = 3600.0
 """A motor command stamped this far ahead of simulated time comes from a motor on wall-clock time."""
 

@@ -53,15 +53,10 @@ from shear_cell.nodes.base import ShearCellNode
 from shear_cell.nodes.entry import run
 from shear_cell.nodes.flow import READY_NS
 from shear_cell.nodes.io import BatchedInput
+from shear_cell.nodes.stopping import RECORDING_FAILED_EXIT
 from shear_cell.recording import topics
-from shear_cell.recording.writer import SCENE_KEY, SEED_KEY, BagWriter
+from shear_cell.recording.writer import NAMESPACE_KEY, SCENE_KEY, SEED_KEY, BagWriter
 from shear_cell.scenes import scene_from_yaml
-
-RECORDING_FAILED_EXIT = 4
-"""Exit code of the recorder when it could not write (disk full, file size limit, ...)."""
-
-NAMESPACE_KEY = "shear_cell.namespace"
-"""custom_data key of the bag metadata: the namespace of the recorded cell ('/' = none)."""
 
 HEADER_FIRST = {"sensor_msgs/msg/JointState", "geometry_msgs/msg/WrenchStamped",
                 "geometry_msgs/msg/TwistStamped", "std_msgs/msg/Header",
@@ -276,4 +271,4 @@ def main(argv: list[str] | None = None) -> int:
 if __name__ == "__main__":
     raise SystemExit(main())
 
-__all__ = ["NAMESPACE_KEY", "RECORDING_FAILED_EXIT", "Recorder", "main"]
+__all__ = ["Recorder", "main"]

@@ -35,8 +35,14 @@ import signal
 from collections.abc import Mapping, Sequence
 from types import FrameType
 
-__all__ = ["PARENT_DEATH_SIGNAL", "PARENT_ENV", "ParentWatch", "StopRequest", "cli_parameters",
-           "set_parent_death_signal"]
+__all__ = ["PARENT_DEATH_SIGNAL", "PARENT_ENV", "PEER_LOST_EXIT", "RECORDING_FAILED_EXIT", "ParentWatch",
+           "StopRequest", "cli_parameters", "set_parent_death_signal"]
+
+PEER_LOST_EXIT = 3
+"""Exit code of plate_sim when it ended the run because a paced peer was lost (read by bringup)."""
+
+RECORDING_FAILED_EXIT = 4
+"""Exit code of the recorder when it could not write: disk full, file size limit (read by bringup)."""
 
 PARENT_ENV = "SHEAR_CELL_PARENT_PID"
 """Environment variable: pid of the process that started the node and supervises it."""

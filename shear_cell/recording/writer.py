@@ -57,7 +57,7 @@ from shear_cell.recording.signals import deferred_signals
 from shear_cell.recording.sqlite_writer import Sqlite3FileWriter
 from shear_cell.recording.storage import Block, StorageFullError, StorageWriter
 
-__all__ = ["SCENE_KEY", "SEED_KEY", "STORAGES", "UNFINISHED_KEY", "BagWriter"]
+__all__ = ["NAMESPACE_KEY", "SCENE_KEY", "SEED_KEY", "STORAGES", "UNFINISHED_KEY", "BagWriter"]
 
 STORAGES: tuple[str, ...] = ("mcap", "sqlite3")
 #: custom_data keys of the bag metadata written by shear_cell.
