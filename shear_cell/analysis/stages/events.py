@@ -8,7 +8,16 @@ power-law exponent of the tail (Clauset-Shalizi-Newman,
 event in the block of its start angle (events within one correlation angle
 are not independent); each replicate refits with its events weighted by
 their block's multiplicity (the exponent at the data's xmin, the log-mode
-with the data's kernel width). Gates: fewer than ``min_events`` events
+with the data's kernel width h). The log-mode's replicates are a smoothed
+bootstrap: each event's ln x is also jittered by N(0, (LOG_MODE_JITTER h)^2)
+in every replicate. The mode of a kernel density is an argmax, and a plain
+bootstrap of it keeps the sample's own spurious local peaks (every replicate
+reuses the same points), so its spread is too narrow (Romano, Ann. Statist.
+16, 629 (1988), resamples from a smoother density instead); the jitter draws
+the replicates from the density smoothed by LOG_MODE_JITTER h, and the basic
+bootstrap interval's centring then takes the extra smoothing's bias out
+again. Calibration (``bench/bench_calibration.py``, events case): coverage
+of the 95 % interval 83 % -> 91 % at 30 correlation angles. Gates: fewer than ``min_events`` events
 -> ``few_events``; the exponent only when the tail holds
 ``powerlaw_min_tail`` events and the power law beats every alternative
 (exponential, lognormal, Weibull) by Vuong's test at ``vuong_p``, else
@@ -34,6 +43,10 @@ from shear_cell.statistics import SlipEvents
 __all__ = ["EventOptions", "EventStatistics", "EventsResult", "run_events"]
 
 _ESTIMATES = ("mean", "median", "peak_mode", "peak_mean", "weibull_shape", "log_mode", "exponent")
+#: the log-mode's smoothed bootstrap jitters ln x by this many kernel widths (see the module docstring)
+LOG_MODE_JITTER = 1.5
+#: mixed into the plan's seed for the jitter stream (one seeded Generator per statistic, reproducible)
+_JITTER_STREAM = 0x10C40DE
 
 
 @dataclass(frozen=True)
@@ -169,6 +182,7 @@ def _statistics(x: np.ndarray, blocks: np.ndarray, plan: BlockPlan, opts: EventO
     except AnalysisError as err:
         fail["exponent"] = Estimate.unresolved("few_events", f"{label} power law: {err}")
     reps = {k: np.full(plan.replicates, np.nan) for k in values}
+    jitter = np.random.default_rng([plan.seed, _JITTER_STREAM, 0 if label == "durations" else 1])
     order = np.argsort(x)
     xs = x[order]
     for i, w in enumerate(plan.weights):
@@ -183,7 +197,8 @@ def _statistics(x: np.ndarray, blocks: np.ndarray, plan: BlockPlan, opts: EventO
                 reps["peak_mode"][i], reps["peak_mean"][i], reps["weibull_shape"][i] = r.mode, r.mean, r.shape
         if "log_mode" in values:
             with suppress(AnalysisError):
-                reps["log_mode"][i] = log_mode(x, weights=we, bandwidth=bw)
+                xj = x * np.exp(LOG_MODE_JITTER * bw * jitter.standard_normal(x.size))
+                reps["log_mode"][i] = log_mode(xj, weights=we, bandwidth=bw)
         if pl is not None:
             reps["exponent"][i] = tail_exponent(x, pl.xmin, we)
     est: dict[str, Estimate] = dict(fail)
