@@ -51,6 +51,38 @@ def test_schedules_follow_the_drive_spec_semantics():
         schedule("steps", 0.0, [2.0, 1.0], [1.0, 1.0])
 
 
+BAD_DRIVES = [  # (profile, speed, times, speeds), the field at fault, the words of the rule
+    ("steps", 0.01, [], [], "times", "breakpoint"),
+    ("ramps", 0.01, [1.0, 2.0], [0.1], "speeds", "as many"),
+    ("steps", 0.01, [2.0, 1.0], [0.1, 0.2], "times[1]", "increasing"),
+    ("steps", 0.01, [-1.0], [0.1], "times[0]", ">= 0"),
+    ("steps", -0.01, [1.0], [0.1], "speed", "finite"),
+    ("steps", 0.01, [1.0], [math.nan], "speeds[0]", "finite"),
+    ("wobble", 0.01, [1.0], [0.1], "profile", "one of"),
+]
+
+
+@pytest.mark.parametrize(("profile", "speed", "times", "speeds", "field", "words"), BAD_DRIVES)
+def test_scene_and_motor_node_refuse_the_same_drives(profile, speed, times, speeds, field, words):
+    """One rule set for a drive: a scene's drive section and the motor node's parameters refuse the same
+    drives, each naming the field in its own vocabulary (drive.times / times, drive.omegas / speeds)."""
+    from shear_cell.nodes.tables import CHECKS, MOTOR
+    from shear_cell.scenes import load_scene
+    scene_key = {"profile": "drive.profile", "speed": "drive.omega", "times": "drive.times",
+                 "speeds": "drive.omegas"}[field.split("[")[0]] + (field[field.index("["):] if "[" in field else "")
+    fmt = lambda xs: "[" + ", ".join(repr(float(x)) if not math.isnan(x) else ".nan" for x in xs) + "]"  # noqa: E731
+    overrides = [f"drive.profile={profile}", f"drive.omega={speed}", f"drive.times={fmt(times)}",
+                 f"drive.omegas={fmt(speeds)}"]
+    with pytest.raises(ParameterError) as scene_err:
+        load_scene("paper", overrides)
+    values = {**{p.name: p.default for p in MOTOR}, "profile": profile, "speed": speed, "times": times,
+              "speeds": speeds}
+    with pytest.raises(ParameterError) as node_err:
+        CHECKS["motor"](values)
+    assert (scene_err.value.key, node_err.value.key) == (scene_key, field)
+    assert words in str(scene_err.value) and words in str(node_err.value)
+
+
 def test_follower_live_chunking_equals_replay_bitwise():
     """The node applies commands as they arrive, tick by tick; a replay of the same
     history in one call gives the same ground truth bit for bit."""

@@ -23,6 +23,7 @@ import numpy as np
 from numba import njit
 
 from shear_cell.errors import ParameterError
+from shear_cell.scenes.drive_rules import check_drive
 from shear_cell.scenes.spec import DriveSpec
 
 
@@ -116,24 +117,13 @@ def drive_from_spec(spec: DriveSpec) -> DriveProfile:
     Raises
     ------
     ParameterError
-        For a negative or non-finite velocity, unsorted or negative times,
-        or ``times``/``omegas`` of different lengths.
+        A drive that :func:`shear_cell.scenes.drive_rules.check_drive` refuses.
     """
-    if not (math.isfinite(spec.omega) and spec.omega >= 0.0):
-        raise ParameterError("drive.omega", spec.omega, "a finite value >= 0 rad/s")
+    check_drive(spec.profile, spec.omega, spec.times, spec.omegas)
     times = np.asarray(spec.times, dtype=np.float64)
     omegas = np.asarray(spec.omegas, dtype=np.float64)
     if spec.profile == "constant":
         return DriveProfile.from_segments(np.array([0.0]), np.array([spec.omega]), np.array([0.0]))
-    if spec.profile not in ("steps", "ramps"):
-        raise ParameterError("drive.profile", spec.profile, "one of 'constant', 'steps', 'ramps'")
-    if times.size != omegas.size or times.size == 0:
-        raise ParameterError("drive.times", spec.times,
-                             f"a non-empty list as long as drive.omegas ({omegas.size})")
-    if not (np.all(np.isfinite(times)) and times[0] >= 0.0 and np.all(np.diff(times) > 0)):
-        raise ParameterError("drive.times", spec.times, "finite, strictly increasing times >= 0 s")
-    if not (np.all(np.isfinite(omegas)) and np.all(omegas >= 0.0)):
-        raise ParameterError("drive.omegas", spec.omegas, "finite values >= 0 rad/s")
     if spec.profile == "steps":
         tk, wk, sk = times, omegas, np.zeros_like(times)
     else:

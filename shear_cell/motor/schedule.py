@@ -10,9 +10,9 @@ The ``motor`` node turns a drive profile into a list of commands
   through (times[i], speeds[i]) sampled every ``ramp_step`` seconds (each
   sample held until the next), constant after the last point.
 
-:func:`check_profile` is the one validator of a drive given as motor
-parameters; a drive taken from a scene was validated by the scene schema
-and passes it too (:func:`drive_schedule`).
+:func:`shear_cell.scenes.drive_rules.check_drive` is the one validator of a
+drive, whether given as motor parameters (``MOTOR_KEYS``) or as a scene's
+``drive`` section (:func:`drive_schedule`).
 """
 from __future__ import annotations
 
@@ -21,33 +21,10 @@ from collections.abc import Sequence
 import numpy as np
 
 from shear_cell.errors import ParameterError
+from shear_cell.scenes.drive_rules import MOTOR_KEYS, check_drive
 from shear_cell.scenes.spec import DriveSpec
 
-__all__ = ["PROFILES", "check_profile", "drive_schedule", "schedule"]
-
-PROFILES = ("constant", "steps", "ramps")
-
-
-def check_profile(profile: str, speed: float, times: Sequence[float], speeds: Sequence[float],
-                  max_speed: float) -> None:
-    """Raise :class:`ParameterError` unless the profile is well formed.
-
-    Speeds must lie in [0, max_speed] (rad/s), times be finite, >= 0 and
-    strictly increasing (s), and ``times``/``speeds`` have equal lengths.
-    """
-    if profile not in PROFILES:
-        raise ParameterError("profile", profile, f"one of {list(PROFILES)}")
-    for key, values in (("speed", [speed]), ("speeds", list(speeds))):
-        for v in values:
-            if not (0.0 <= v <= max_speed):
-                raise ParameterError(key, v, f"0 <= omega <= max_speed = {max_speed} rad/s")
-    if profile == "constant":
-        return
-    if len(times) != len(speeds):
-        raise ParameterError("times", list(times), f"as many times as speeds ({len(speeds)})")
-    t = np.asarray(times, dtype=float)
-    if t.size and (t[0] < 0 or np.any(np.diff(t) <= 0) or not np.all(np.isfinite(t))):
-        raise ParameterError("times", list(times), "finite, >= 0, strictly increasing (s)")
+__all__ = ["drive_schedule", "schedule"]
 
 
 def schedule(profile: str, speed: float, times: Sequence[float] = (), speeds: Sequence[float] = (),
@@ -61,7 +38,7 @@ def schedule(profile: str, speed: float, times: Sequence[float] = (), speeds: Se
     >>> schedule("ramps", 0.0, [1.0, 2.0], [0.0, 1.0], ramp_step=0.5)
     [(0.0, 0.0), (1.0, 0.0), (1.5, 0.5), (2.0, 1.0)]
     """
-    check_profile(profile, speed, times, speeds, max_speed)
+    check_drive(profile, speed, list(times), list(speeds), keys=MOTOR_KEYS, max_speed=max_speed)
     if ramp_step <= 0:
         raise ParameterError("ramp_step", ramp_step, "a time step > 0 (s)")
     out = [(0.0, float(speed))]

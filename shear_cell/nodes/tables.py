@@ -23,8 +23,8 @@ import yaml
 
 from shear_cell.errors import ParameterError
 from shear_cell.graph import NODE_NAMES, NodeLaunch, ParamValue
-from shear_cell.motor.schedule import PROFILES, check_profile
 from shear_cell.nodes.params import COMMON_PARAMS, Param, polling_params
+from shear_cell.scenes.drive_rules import MOTOR_KEYS, PROFILES, check_drive
 
 __all__ = ["CHECKS", "ENCODER", "ENCODER_BACKENDS", "FROM_SCENE", "MAX_SPEED", "MOTOR", "PLATE_SIM",
            "RECORDER", "ROS_PARAMS", "STATISTICS", "TABLES", "TORQUE_ESTIMATOR", "check_launches",
@@ -208,11 +208,12 @@ def _joint_names(values: Mapping[str, Any]) -> None:
 
 def _check_motor(values: Mapping[str, Any]) -> None:
     if values["profile"] == FROM_SCENE:
-        check_profile("constant", values["speed"], [], [], values["max_speed"])
+        check_drive("constant", values["speed"], [], [], keys=MOTOR_KEYS, max_speed=values["max_speed"])
         return
     times = values["times"] if values["profile"] != "constant" else []
     speeds = values["speeds"] if values["profile"] != "constant" else []
-    check_profile(values["profile"], values["speed"], times, speeds, values["max_speed"])
+    check_drive(values["profile"], values["speed"], list(times), list(speeds), keys=MOTOR_KEYS,
+                max_speed=values["max_speed"])
 
 
 def _check_torque_estimator(values: Mapping[str, Any]) -> None:

@@ -24,6 +24,7 @@ from typing import Any
 
 import shear_cell.scenes.spec as _spec
 from shear_cell.errors import ParameterError
+from shear_cell.scenes.drive_rules import check_drive
 from shear_cell.scenes.spec import Scene
 
 #: Section name -> dataclass of that section (attribute names of Scene).
@@ -270,17 +271,7 @@ def build_section(section: str, values: Mapping[str, Any]) -> Any:
 
 def _cross_checks(scene: Scene) -> None:
     d, fr, ls, pl = scene.drive, scene.friction, scene.landscape, scene.plate
-    if d.profile != "constant":
-        if not d.times:
-            raise ParameterError("drive.times", d.times,
-                                 f"at least one breakpoint time (s) for profile {d.profile!r}")
-        if len(d.omegas) != len(d.times):
-            raise ParameterError("drive.omegas", d.omegas,
-                                 f"as many values as drive.times ({len(d.times)})")
-        for i in range(1, len(d.times)):
-            if not d.times[i] > d.times[i - 1]:
-                raise ParameterError(f"drive.times[{i}]", d.times[i],
-                                     f"strictly increasing times: > {d.times[i - 1]!r} (s)")
+    check_drive(d.profile, d.omega, d.times, d.omegas)
     if fr.law == "log" and not fr.omega0 > 0:
         raise ParameterError("friction.omega0", fr.omega0, "a finite number > 0 (rad/s) for the log law")
     if fr.law != "coulomb" and fr.static_excess != 0:
