@@ -45,6 +45,11 @@ ROS_PARAMS: tuple[Param, ...] = (
 """Parameters every rclpy node has without declaring them."""
 
 
+#: defaults of the motor's command latency and of plate_sim's largest lead over the motor's clock (s);
+#: the lead must stay below the latency for every command to reach the simulation before it applies
+COMMAND_LATENCY_S = 1.0
+MOTOR_LEAD_S = 0.9
+
 MOTOR: tuple[Param, ...] = (
     Param("profile", FROM_SCENE, "drive profile: 'scene' = the latched scene's drive section; "
           "constant, steps, ramps = from speed, times, speeds", choices=(FROM_SCENE, *PROFILES),
@@ -59,8 +64,9 @@ MOTOR: tuple[Param, ...] = (
           read_only=True),
     Param("max_speed", MAX_SPEED, "largest accepted speed (rad/s)", low=0.0, high=MAX_SPEED,
           read_only=True),
-    Param("command_latency", 1.0, "a command applies this long after it is sent (s of simulated "
-          "time); must exceed plate_sim's motor_lead (0.9 s)", low=0.0, high=60.0, read_only=True),
+    Param("command_latency", COMMAND_LATENCY_S, "a command applies this long after it is sent (s of "
+          f"simulated time); must exceed plate_sim's motor_lead (default {MOTOR_LEAD_S:g} s)", low=0.0,
+          high=60.0, read_only=True),
     Param("keepalive_period", 1.0, "repeat the latest command this often (s of simulated time)",
           low=0.01, high=3600.0, read_only=True),
 )
@@ -91,8 +97,9 @@ PLATE_SIM: tuple[Param, ...] = (
     Param("max_lead", 0.8, "largest lead of simulated time over the slowest paced node (s); "
           "capped so that no topic queue (depth 1000) can fill", low=0.001, high=60.0,
           read_only=True),
-    Param("motor_lead", 0.9, "largest lead of simulated time over the motor's clock (s): the motor stamps "
-          "its commands command_latency (1 s) ahead of its clock, so any lead below that keeps every "
+    Param("motor_lead", MOTOR_LEAD_S, "largest lead of simulated time over the motor's clock (s): the motor "
+          f"stamps its commands command_latency (default {COMMAND_LATENCY_S:g} s) ahead of its clock, so any "
+          "lead below that keeps every "
           "command ahead of the simulation", low=0.001, high=60.0, read_only=True),
     Param("pace_on", ["motor", "encoder", "torque_estimator", "statistics", "recorder"],
           "nodes (under this node's namespace) whose progress bounds the simulation; those not "
