@@ -2,14 +2,24 @@
 
 Issue 11, target 1: the CLI (a fresh process: interpreter start, imports, the
 simulator, the encoder model, CDR encoding, compressed MCAP writing, on its
-default recording) against ``bench/c_reference/simulate.c`` (gcc -O2): the
-same scene, the same fixed step dt, fixed-step RK4 through slips and sticks,
-the same landscape law updated exactly per step, and the same samples
-written as raw binary (ground truth at the recorded ground-truth rate,
-encoder at its rate). Both run side by side, alternately, ``--repeat``
-times; the best wall time of each is compared (wall and CPU seconds are
-both shown: the machine is shared). The in-process split of the CLI's
-work (simulator, encoder model, encoding, writing) says where the time goes.
+default recording) against ``bench/c_reference/simulate.c`` (gcc -O2) writing
+the same samples as raw binary (ground truth at the recorded ground-truth
+rate, encoder at its rate), in two landscape modes:
+
+- ``exact`` (the target's limit): the same model and algorithm as the
+  simulator -- the exact quenched landscape (``c_reference/landscape.h``, a
+  port of ``shear_cell.plate.landscape`` giving the same values) queried at
+  every rk4 stage, closed-form sticks, located stops, samples by the
+  scheme's own step (test/test_c_reference_landscape.py checks that it
+  reproduces the Simulator's samples);
+- ``markov`` (a different model, a lower bound on the cost): fixed-step RK4
+  through slips and sticks with one forward Markov draw of tau_s per step,
+  held for all four stages (tau_s at an angle then depends on the steps).
+
+All three run side by side, alternately, ``--repeat`` times; the best wall
+and CPU time of each is compared (the machine is shared). The in-process
+split of the CLI's work (simulator, encoder model, encoding, writing) says
+where the time goes.
 
 Target 2: bag bytes per simulated second of each recording choice.
 """
@@ -61,29 +71,38 @@ def compile_reference(work: Path) -> Path:
     return exe
 
 
-def c_command(exe: Path, scene: Scene, duration: float, gt_every: int, out: Path, seed: int = 1) -> list[str]:
+def c_command(exe: Path, scene: Scene, duration: float, gt_every: int, out: Path, seed: int = 1,
+              mode: str = "exact") -> list[str]:
+    """The C reference's command line for ``scene`` (``mode``: ``exact`` or ``markov``)."""
     f, ls = scene.friction, scene.landscape
-    if f.law != "log" or scene.drive.profile != "constant":
-        raise ValueError(f"the C reference knows the log law at constant drive only ({scene.name})")
+    if f.law != "log" or scene.drive.profile != "constant" or f.static_excess != 0.0:
+        raise ValueError(f"the C reference knows the log law without static excess at constant drive only "
+                         f"({scene.name})")
+    if mode == "exact" and (scene.integrator.scheme != "rk4" or scene.encoder.rate != scene.output.rate):
+        raise ValueError(f"the exact C reference steps rk4 and samples the encoder at the output rate ({scene.name})")
     return [str(exe), repr(duration), repr(scene.integrator.dt), repr(scene.spring.kappa), repr(scene.plate.inertia),
             repr(scene.drive.omega), repr(f.tau0), repr(f.gamma), repr(f.omega0), ls.law, repr(ls.D), repr(ls.a),
             repr(ls.shape), repr(scene.output.rate), str(gt_every), repr(scene.encoder.rate),
-            repr(scene.encoder.resolution), str(seed), str(out / "gt.bin"), str(out / "enc.bin")]
+            repr(scene.encoder.resolution), str(seed), str(out / "gt.bin"), str(out / "enc.bin"), mode]
+
+
+C_MODES = ("exact", "markov")
 
 
 def end_to_end(exe: Path, name: str, duration: float, repeat: int, work: Path) -> dict[str, float]:
     scene = load_scene(name)
     gt_every = round(scene.output.rate / RECORD_DEFAULT.ground_truth_rate) if RECORD_DEFAULT.ground_truth_rate else 1
-    best = {"c_wall": float("inf"), "c_cpu": float("inf"), "py_wall": float("inf"), "py_cpu": float("inf")}
+    best = {f"{who}_{what}": float("inf") for who in ("py", *C_MODES) for what in ("wall", "cpu")}
     for k in range(repeat):
-        cdir = work / f"c_{name}_{k}"
-        cdir.mkdir()
-        wall, cpu, out = _timed(c_command(exe, scene, duration, gt_every, cdir))
-        fields = out.split()
-        best["c_wall"], best["c_cpu"] = min(best["c_wall"], wall), min(best["c_cpu"], cpu)
-        best["c_bytes"] = float(fields[4])
-        best["c_stuck"] = float(fields[1])
-        shutil.rmtree(cdir)
+        for mode in C_MODES:
+            cdir = work / f"c_{name}_{mode}_{k}"
+            cdir.mkdir()
+            wall, cpu, out = _timed(c_command(exe, scene, duration, gt_every, cdir, mode=mode))
+            fields = out.split()
+            best[f"{mode}_wall"], best[f"{mode}_cpu"] = min(best[f"{mode}_wall"], wall), min(best[f"{mode}_cpu"], cpu)
+            best[f"{mode}_bytes"] = float(fields[4])
+            best[f"{mode}_stuck"] = float(fields[1])
+            shutil.rmtree(cdir)
         bag = work / f"py_{name}_{k}"
         wall, cpu, _ = _timed([sys.executable, "-m", "shear_cell", "simulate", name, "--duration", repr(duration),
                                "--seed", "1", "--out", str(bag), "--no-progress"])
@@ -139,29 +158,39 @@ def main() -> int:
     rows = []
     targets = []
     for name, r in results.items():
-        ratio = r["c_wall"] / r["py_wall"]
+        ratio = r["exact_wall"] / r["py_wall"]
+        ratio_cpu = r["exact_cpu"] / r["py_cpu"]
         split = ", ".join(f"{k[2:]} {r[k]:.3g} s" for k in ("t_simulate", "t_encoder", "t_encode", "t_write") if k in r)
-        rows.append((name, duration, r["c_wall"], r["c_cpu"], r["py_wall"], r["py_cpu"], ratio,
-                     r["c_cpu"] / r["py_cpu"], r["in_process"], split))
+        rows.append((name, duration, r["exact_wall"], r["exact_cpu"], r["markov_wall"], r["markov_cpu"], r["py_wall"],
+                     r["py_cpu"], ratio, ratio_cpu, r["markov_wall"] / r["py_wall"], r["markov_cpu"] / r["py_cpu"],
+                     r["in_process"], split))
         targets.append(benchlib.Target(
-            11, 1, f"`shear-cell simulate {name}` end to end vs the C compute + I/O limit", ">= 0.25x",
-            f"{ratio:.3g}x (wall; CPU {r['c_cpu'] / r['py_cpu']:.3g}x)", None if args.smoke else ratio >= 0.25,
-            f"{duration:g} s simulated; in process: {split}"))
+            11, 1, f"`shear-cell simulate {name}` end to end vs the C compute + I/O limit (exact landscape)",
+            ">= 0.25x", f"{ratio:.3g}x (wall; CPU {ratio_cpu:.3g}x)", None if args.smoke else ratio >= 0.25,
+            f"{duration:g} s simulated; against the markov C loop (a different model, lower bound) "
+            f"{r['markov_wall'] / r['py_wall']:.3g}x wall, {r['markov_cpu'] / r['py_cpu']:.3g}x CPU; "
+            f"in process: {split}"))
     default_kbs = size_rows[0][1]
     targets.append(benchlib.Target(11, 2, "default `simulate` recording, bytes per simulated second (paper)",
                                    "<= 50 kB/s", f"{default_kbs:.3g} kB/s", None if args.smoke else default_kbs <= 50,
                                    f"{size_duration:g} s of paper, MCAP zstd chunks"))
     intro = ("`shear-cell simulate SCENE --duration D --seed 1` (a fresh process, default recording: encoder at "
              "1 kHz, ground truth at 100 Hz, zstd MCAP) against `bench/c_reference/simulate.c` writing the same "
-             "samples as raw binary; best of the alternating repeats (wall s, and CPU s of the process: the machine "
-             "is shared). \"split\": the same run in process after a warm-up (simulator / encoder model / CDR "
-             "encoding / writing, wall s; the MCAP writer thread compresses on a second core).")
+             "samples as raw binary, in two landscape modes: **exact** (the same model and algorithm as the "
+             "simulator: the exact quenched landscape at every rk4 stage, closed-form sticks, located stops; "
+             "it reproduces the Simulator's samples, test/test_c_reference_landscape.py) -- the limit of target 1 "
+             "-- and **markov** (a different model: one forward Markov draw of tau_s per fixed step, held for the "
+             "four stages, sticks stepped; a lower bound on the cost, not the same computation). Best of the "
+             "alternating repeats (wall s, and CPU s of the process: the machine is shared). \"split\": the same "
+             "run in process after a warm-up (simulator / encoder model / CDR encoding / writing, wall s; the "
+             "MCAP writer thread compresses on a second core).")
     sizes_intro = (f"Bag size per recording choice (`paper`, {size_duration:g} s simulated, seed 1; the scene's "
                    "1 kHz ground truth and encoder):")
     body = "\n\n".join([
         intro,
-        benchlib.md_table(["scene", "simulated s", "C wall", "C cpu", "simulate wall", "simulate cpu",
-                           "speed vs C (wall)", "(cpu)", "in process", "split"], rows),
+        benchlib.md_table(["scene", "simulated s", "C exact wall", "C exact cpu", "C markov wall", "C markov cpu",
+                           "simulate wall", "simulate cpu", "speed vs C exact (wall)", "(cpu)",
+                           "vs C markov (wall)", "(cpu)", "in process", "split"], rows),
         sizes_intro,
         benchlib.md_table(["recording", "kB per simulated s", "wall ms per simulated s"], size_rows),
     ])
