@@ -7,15 +7,20 @@ Two parts, every run timed by process CPU time in this one process:
    event detection at rtol 1e-12 (closed-form sticks): the largest error of
    the slip durations, slip sizes and of the plate angle along the run.
    Measured orders. Then what a user would write instead -- ``solve_ivp``
-   (RK45, DOP853) with the same events over a ladder of rtol -- and the
-   speed ratio at equal trajectory error.
+   (RK45, DOP853) with the same events over a ladder of rtol -- and two
+   speed ratios, each side doing what a user who wants those quantities
+   would do: at equal slip-duration and slip-size error (solve_ivp without
+   dense output, our simulator with the least output the API allows:
+   samples at 0 and the end only), and at equal trajectory error (100 Hz
+   samples on both sides: solve_ivp's dense output, our output.rate).
 2. Stochastic ``paper`` scene on one fixed landscape (one seed): strong
    error of the first slips' sizes against the finest run (rk4 at
    1.25e-5 s) on the same landscape; weak errors over a long run (event
    rate, mean slip duration and size, the duration distribution's
    Kolmogorov-Smirnov distance, mean velocity) against the finest run, with
    the noise floor of two converged runs on the same landscape; solve_ivp
-   (RK45) with the landscape as a Python callable at equal strong error.
+   (RK45, no dense output) with the landscape as a Python callable at equal
+   strong error, against our events-only runs.
 
 Usage::
 
@@ -27,24 +32,29 @@ import argparse
 import json
 import math
 import sys
+import time
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
+from scipy.integrate import solve_ivp
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 import benchlib
 
+from shear_cell.errors import AnalysisError
 from shear_cell.plate.convergence import (
     StickSlipRun,
     reference_stick_slip,
     simulate_stick_slip,
     stick_slip_errors,
 )
+from shear_cell.plate.friction import friction_params, static_threshold, tau_d
 from shear_cell.plate.landscape import Landscape
 from shear_cell.plate.simulator import max_dt
 from shear_cell.scenes import load_scene
-from shear_cell.scenes.spec import Scene
+from shear_cell.scenes.spec import Scene, SchemeName
 
 BENCH_PROTOCOL = 1
 SCHEMES = ("euler", "rk2", "rk4")
@@ -67,25 +77,124 @@ def _best_cost_at(rows: list[dict], key: str, err: float) -> float:
     return min(ok) if ok else math.nan
 
 
+def ivp_events(scene: Scene, t_end: float, *, landscape: Callable[[float], float] | None = None,
+               method: str = "RK45", rtol: float = 1e-6, atol: float = 1e-9) -> StickSlipRun:
+    """The slips of ``scene`` by ``solve_ivp`` with the stop event and no dense output (closed-form sticks).
+
+    What a user who wants only the slip events would write: the same
+    right-hand side, event and closed-form sticks as
+    :func:`~shear_cell.plate.convergence.reference_stick_slip`, without
+    ``dense_output`` and without angle samples (the returned ``t``, ``phi``
+    are empty). solve_ivp locates the event on its own step interpolant
+    either way, so the slips are those of the dense run.
+    """
+    omega = float(scene.drive.omega)
+    law, p = friction_params(scene.friction)
+    kappa, inertia = float(scene.spring.kappa), float(scene.plate.inertia)
+    thr = static_threshold(law, p)
+    ts = (lambda _phi: 0.0) if landscape is None else landscape
+
+    def rhs(_t: float, y: np.ndarray) -> list[float]:
+        s, phi, v = y
+        return [omega - v, v, (kappa * s - tau_d(law, p, v) - ts(phi)) / inertia]
+
+    def stopped(_t: float, y: np.ndarray) -> float:
+        return float(y[2])
+
+    stopped.terminal = True  # type: ignore[attr-defined]
+    stopped.direction = -1.0  # type: ignore[attr-defined]
+    det_t, det_phi, stop_t, stop_phi = [], [], [], []
+    cpu0 = time.process_time()
+    t, s, phi = 0.0, 0.0, 0.0
+    while True:
+        t_det = max(t + ((thr + ts(phi)) / kappa - s) / omega, t)
+        if t_det >= t_end:
+            break
+        s = s + omega * (t_det - t)
+        sol = solve_ivp(rhs, (t_det, t_end), [s, phi, 0.0], method=method, rtol=rtol, atol=atol, events=stopped)
+        if sol.status == -1:
+            raise AnalysisError(f"solve_ivp failed at t = {t_det} s: {sol.message}")
+        if sol.status != 1:  # reached t_end while slipping
+            break
+        det_t.append(t_det)
+        det_phi.append(phi)
+        s, phi = float(sol.y_events[0][0][0]), float(sol.y_events[0][0][1])
+        t = float(sol.t_events[0][0])
+        stop_t.append(t)
+        stop_phi.append(phi)
+    cpu = time.process_time() - cpu0
+    empty = np.zeros(0)
+    return StickSlipRun(np.array(det_t), np.array(stop_t), np.array(det_phi), np.array(stop_phi), empty, empty,
+                        cpu)
+
+
+def events_only(scene: Scene, t_end: float, *, seed: int = 0, scheme: SchemeName, dt: float) -> StickSlipRun:
+    """Our slips with the least output the API allows: ``output.rate = 1 / t_end`` (samples at 0 and t_end).
+
+    A lower rate would put the last sample before ``t_end`` and the run
+    would stop there; the steps do not depend on the rate, so the slips are
+    bitwise those of a run at any other rate.
+    """
+    run = simulate_stick_slip(scene, t_end, seed=seed, scheme=scheme, dt=dt, sample_rate=1.0 / t_end)
+    if run.t.size != 2 or run.t[-1] != t_end:
+        raise AnalysisError(f"events-only run has samples {run.t} (expected 0 and {t_end} s)")
+    return run
+
+
+def _same_slips(a: StickSlipRun, b: StickSlipRun) -> bool:
+    """Bitwise-equal slip records (times and angles of every detachment and stop)."""
+    return all(np.array_equal(getattr(a, k), getattr(b, k)) for k in ("t_detach", "t_stop", "phi_detach", "phi_stop"))
+
+
+def _best_events_cost(rows: list[dict], dur: float, size: float) -> float:
+    """Cheapest events-only CPU time of our runs with duration AND size errors <= (dur, size)."""
+    ok = [r["events_cpu_s"] for r in rows if r["duration_err_s"] <= dur and r["size_err_rad"] <= size]
+    return min(ok) if ok else math.nan
+
+
+#: every timed configuration (ours and solve_ivp alike) runs at least MIN_REPS times and until its
+#: runs add up to BUDGET_S of CPU (at most MAX_REPS); its cost is the fastest run
+MIN_REPS, MAX_REPS, BUDGET_S = 3, 100, 0.3
+
+
+def _where_100x(pts: list[dict], key: str) -> str:
+    """The rtols of each method at which ``key`` (a speed ratio) is >= 100x, in words."""
+    ok = {m: ", ".join(format(x["rtol"], "g") for x in pts if x["method"] == m and x[key] >= 100)
+          for m in ("RK45", "DOP853")}
+    return "; ".join(f"{m} rtol {r or 'none'}" for m, r in ok.items())
+
+
+def _best_of(f: Callable[[], StickSlipRun], smoke: bool) -> StickSlipRun:
+    """The fastest of repeated runs of ``f``: the same rule for both sides of every comparison."""
+    runs = [f()]
+    while not smoke and len(runs) < MAX_REPS and (len(runs) < MIN_REPS or sum(r.cpu for r in runs) < BUDGET_S):
+        runs.append(f())
+    return min(runs, key=lambda r: r.cpu)
+
+
 def deterministic(smoke: bool) -> dict:
     scene = load_scene("deterministic", ["output.rate=100"])
     t_end = 70.0 if smoke else 300.0
     ref = reference_stick_slip(scene, t_end)
     top = max_dt(scene, "rk4")
-    ks = (0, 3) if smoke else tuple(range(9))
+    ks = (0, 6) if smoke else tuple(range(17))  # dt = top / sqrt(2)**k: rk4's error 4x apart
     rows = []
     for scheme in SCHEMES:
         for k in ks:
-            dt = top / 2 ** k
+            dt = top / math.sqrt(2.0) ** k
             if dt > max_dt(scene, scheme):
                 continue
-            run = min((simulate_stick_slip(scene, t_end, scheme=scheme, dt=dt) for _ in range(1 if smoke else 3)),
-                      key=lambda r: r.cpu)
+            run = _best_of(lambda scheme=scheme, dt=dt: simulate_stick_slip(scene, t_end, scheme=scheme, dt=dt),
+                           smoke)
+            ev = _best_of(lambda scheme=scheme, dt=dt: events_only(scene, t_end, scheme=scheme, dt=dt), smoke)
+            if not _same_slips(run, ev):
+                raise AnalysisError(f"{scheme} dt={dt}: the events-only run's slips differ from the 100 Hz run's")
             e = stick_slip_errors(run, ref)
-            rows.append({"scheme": scheme, "dt_s": dt, "cpu_s": run.cpu, "duration_err_s": e["duration_s"],
-                         "size_err_rad": e["size_rad"], "trajectory_err_rad": e["trajectory_rad"],
-                         "slips": run.t_stop.size})
-            print(f"det {scheme:5s} dt={dt:.3e} cpu={run.cpu:.4f} traj={e['trajectory_rad']:.2e}", flush=True)
+            rows.append({"scheme": scheme, "dt_s": dt, "cpu_s": run.cpu, "events_cpu_s": ev.cpu,
+                         "duration_err_s": e["duration_s"], "size_err_rad": e["size_rad"],
+                         "trajectory_err_rad": e["trajectory_rad"], "slips": run.t_stop.size})
+            print(f"det {scheme:5s} dt={dt:.3e} cpu={run.cpu:.4f} events cpu={ev.cpu:.5f} "
+                  f"traj={e['trajectory_rad']:.2e}", flush=True)
     orders = {}
     for scheme in SCHEMES:
         r = [x for x in rows if x["scheme"] == scheme and x["trajectory_err_rad"] < 1e-3]
@@ -95,13 +204,22 @@ def deterministic(smoke: bool) -> dict:
     rtols = (1e-4, 1e-6) if smoke else (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10)
     for method in ("RK45", "DOP853"):
         for rtol in rtols:
-            run = reference_stick_slip(scene, t_end, method=method, rtol=rtol, atol=rtol * 1e-3)
+            opts = {"method": method, "rtol": rtol, "atol": rtol * 1e-3}
+            run = _best_of(lambda opts=opts: reference_stick_slip(scene, t_end, **opts), smoke)
+            evr = _best_of(lambda opts=opts: ivp_events(scene, t_end, **opts), smoke)
+            if not _same_slips(run, evr):
+                raise AnalysisError(f"solve_ivp {method} rtol={rtol}: slips differ without dense output")
             e = stick_slip_errors(run, ref)
             best = _best_cost_at(rows, "trajectory_err_rad", e["trajectory_rad"])
-            ivp.append({"method": method, "rtol": rtol, "cpu_s": run.cpu, "trajectory_err_rad": e["trajectory_rad"],
-                        "duration_err_s": e["duration_s"], "size_err_rad": e["size_rad"], "ours_cpu_s": best,
-                        "ratio": run.cpu / best if best > 0 else math.nan})
-            print(f"det solve_ivp {method} rtol={rtol:g} cpu={run.cpu:.3f} traj={e['trajectory_rad']:.2e}", flush=True)
+            best_ev = _best_events_cost(rows, e["duration_s"], e["size_rad"])
+            ivp.append({"method": method, "rtol": rtol, "cpu_s": run.cpu, "events_cpu_s": evr.cpu,
+                        "trajectory_err_rad": e["trajectory_rad"], "duration_err_s": e["duration_s"],
+                        "size_err_rad": e["size_rad"], "ours_cpu_s": best,
+                        "ratio": run.cpu / best if best > 0 else math.nan, "ours_events_cpu_s": best_ev,
+                        "events_ratio": evr.cpu / best_ev if best_ev > 0 else math.nan})
+            print(f"det solve_ivp {method} rtol={rtol:g} cpu={run.cpu:.3f} events cpu={evr.cpu:.3f} "
+                  f"traj={e['trajectory_rad']:.2e} dur={e['duration_s']:.2e} size={e['size_rad']:.2e} "
+                  f"ratio={ivp[-1]['ratio']:.3g} events ratio={ivp[-1]['events_ratio']:.3g}", flush=True)
     return {"scene": "deterministic", "t_end": t_end, "ref_cpu_s": ref.cpu, "ref_slips": int(ref.t_stop.size),
             "rows": rows, "orders": orders, "solve_ivp": ivp}
 
@@ -145,6 +263,12 @@ def _strong(run: StickSlipRun, ref: StickSlipRun, n: int) -> float:
     return float(np.max(np.abs(run.sizes[:k] - ref.sizes[:k])) / np.mean(ref.sizes[:k]))
 
 
+def _py_landscape(scene: Scene) -> Callable[[float], float]:
+    """tau_s(phi) of the seed-SEED landscape as a Python callable of one angle (what solve_ivp calls)."""
+    ls = Landscape(scene.landscape, SEED)
+    return lambda phi: float(ls(phi))
+
+
 def stochastic(smoke: bool, weak_duration: float) -> dict:
     scene: Scene = load_scene("paper", ["output.rate=10"])
     omega = scene.drive.omega
@@ -175,12 +299,14 @@ def stochastic(smoke: bool, weak_duration: float) -> dict:
                         [r["strong_rel_err"] for r in rows if r["scheme"] == s]) for s in SCHEMES}
     ivp = []
     for rtol in ((1e-4,) if smoke else (1e-3, 1e-4, 1e-5)):
-        ls = Landscape(scene.landscape, SEED)
-        run = reference_stick_slip(scene, t_strong, landscape=lambda phi, ls=ls: float(ls(phi)),
-                                   method="RK45", rtol=rtol, atol=rtol * 1e-3)
+        # a fresh landscape for every run (built before the timing starts): no run reuses another's draws
+        run = _best_of(lambda rtol=rtol: ivp_events(scene, t_strong, landscape=_py_landscape(scene), method="RK45",
+                                                    rtol=rtol, atol=rtol * 1e-3), smoke)
         err = _strong(run, ref_strong, n_strong)
-        ours = [simulate_stick_slip(scene, t_strong, seed=SEED, scheme=r["scheme"], dt=r["dt_s"]).cpu
-                for r in rows if r["strong_rel_err"] <= err]
+        # the two of our configurations at most this error that were cheapest in the weak-error runs, retimed
+        cand = sorted((r for r in rows if r["strong_rel_err"] <= err), key=lambda r: r["cpu_per_sim_s"])[:2]
+        ours = [_best_of(lambda r=r: events_only(scene, t_strong, seed=SEED, scheme=r["scheme"], dt=r["dt_s"]),
+                         smoke).cpu for r in cand]
         best = min(ours) if ours else math.nan
         ivp.append({"method": "RK45", "rtol": rtol, "cpu_s": run.cpu, "strong_rel_err": err, "ours_cpu_s": best,
                     "ratio": run.cpu / best if best > 0 else math.nan, "slips": int(run.t_stop.size)})
@@ -196,7 +322,7 @@ def _figure(det: dict, sto: dict, report: Path | None) -> str:
     mpl.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.5))
+    fig, axes = plt.subplots(1, 3, figsize=(16, 4.5))
     ax = axes[0]
     for scheme in SCHEMES:
         r = [x for x in det["rows"] if x["scheme"] == scheme]
@@ -208,9 +334,22 @@ def _figure(det: dict, sto: dict, report: Path | None) -> str:
                   label=f"solve_ivp {method} (rtol ladder)")
     ax.set_xlabel("CPU time (s)")
     ax.set_ylabel("max plate-angle error (rad)")
-    ax.set_title(f"deterministic stick-slip, {det['t_end']:g} s ({det['ref_slips']} slips)")
+    ax.set_title(f"deterministic stick-slip, {det['t_end']:g} s ({det['ref_slips']} slips), 100 Hz")
     ax.legend(fontsize=8)
     ax = axes[1]
+    for scheme in SCHEMES:
+        r = [x for x in det["rows"] if x["scheme"] == scheme]
+        ax.loglog([x["events_cpu_s"] for x in r], [max(x["duration_err_s"], 1e-16) for x in r], "o-",
+                  label=f"{scheme} (order {det['orders'][scheme]['duration_err_s']:.2f})")
+    for method in ("RK45", "DOP853"):
+        r = [x for x in det["solve_ivp"] if x["method"] == method]
+        ax.loglog([x["events_cpu_s"] for x in r], [max(x["duration_err_s"], 1e-16) for x in r], "s--",
+                  label=f"solve_ivp {method}, no dense output")
+    ax.set_xlabel("CPU time, slip events only (s)")
+    ax.set_ylabel("max slip-duration error (s)")
+    ax.set_title("deterministic stick-slip, slip events only")
+    ax.legend(fontsize=8)
+    ax = axes[2]
     for scheme in SCHEMES:
         r = [x for x in sto["rows"] if x["scheme"] == scheme]
         ax.loglog([x["cpu_s"] * sto["t_strong"] / sto["t_weak"] for x in r],
@@ -257,33 +396,54 @@ def main() -> int:
     fig = _figure(det, sto, args.report)
     _best, best_text = _recommend(sto)
     ratios = [x["ratio"] for x in det["solve_ivp"] if math.isfinite(x["ratio"])]
+    eratios = [x["events_ratio"] for x in det["solve_ivp"] if math.isfinite(x["events_ratio"])]
     sratios = [x["ratio"] for x in sto["solve_ivp"] if math.isfinite(x["ratio"])]
     o = det["orders"]
     body = [
         (f"Deterministic stick-slip: scene `deterministic` (log law, no landscape), {det['t_end']:g} s "
         f"({det['ref_slips']} slips), output 100 Hz; reference `solve_ivp` DOP853 with the stop event, "
         f"rtol 1e-12, closed-form sticks ({det['ref_cpu_s']:.2f} s CPU). Errors are the largest over all "
-        "slips (duration, size) and over all samples (plate angle); CPU is the best of 3 runs."),
+        "slips (duration, size) and over all samples (plate angle); CPU is the fastest of repeated runs (at least "
+        f"{MIN_REPS}, until they add up to {BUDGET_S:g} s of CPU, at most {MAX_REPS}; the same rule for every "
+        "configuration here, solve_ivp's included) with 100 Hz output and, in the column `events only`, of the "
+        "same scheme and dt with the least output the API allows (output.rate = 1/duration: samples at 0 and "
+        "at the end only); those runs' slips are checked to be bitwise those of the 100 Hz runs (the steps do "
+        "not depend on the output rate)."),
         "",
-        benchlib.md_table(["scheme", "dt (s)", "CPU (s)", "duration err (s)", "size err (rad)",
-                           "trajectory err (rad)"],
-                          [[r["scheme"], r["dt_s"], r["cpu_s"], r["duration_err_s"], r["size_err_rad"],
-                            r["trajectory_err_rad"]] for r in det["rows"]]),
+        benchlib.md_table(["scheme", "dt (s)", "CPU, 100 Hz (s)", "CPU, events only (s)", "duration err (s)",
+                           "size err (rad)", "trajectory err (rad)"],
+                          [[r["scheme"], r["dt_s"], r["cpu_s"], r["events_cpu_s"], r["duration_err_s"],
+                            r["size_err_rad"], r["trajectory_err_rad"]] for r in det["rows"]]),
         "",
         "Measured orders (slope of log error vs log dt, errors below 1e-3 rad): " + "; ".join(
             f"{s} {o[s]['duration_err_s']:.2f} / {o[s]['size_err_rad']:.2f} / {o[s]['trajectory_err_rad']:.2f}"
             for s in SCHEMES) + " (duration / size / trajectory).",
         "",
         ("What a user would write instead: `solve_ivp` with the same stop event and closed-form sticks, over "
-        "a ladder of rtol (atol = 1e-3 rtol). `ours` is the cheapest of our runs above with a trajectory "
-        "error at most solve_ivp's:"),
+        "a ladder of rtol (atol = 1e-3 rtol). Two comparisons, each side doing what "
+        "a user who wants those quantities would do. **Slip events** (durations and sizes, what the "
+        "statistics use): solve_ivp without dense output (its slips are checked to be bitwise those of the "
+        "dense run) against the cheapest of our events-only runs whose duration error AND size error are "
+        "both at most solve_ivp's. **Trajectory** (plate angle at 100 Hz): solve_ivp with `dense_output` "
+        "sampled at 100 Hz against the cheapest of our 100 Hz runs with a trajectory error at most "
+        "solve_ivp's."),
         "",
-        benchlib.md_table(["method", "rtol", "CPU (s)", "trajectory err (rad)", "ours CPU (s)", "speed ratio"],
-                          [[r["method"], r["rtol"], r["cpu_s"], r["trajectory_err_rad"], r["ours_cpu_s"],
-                            r["ratio"]] for r in det["solve_ivp"]]),
+        benchlib.md_table(["method", "rtol", "duration err (s)", "size err (rad)", "CPU, events (s)",
+                           "ours, events (s)", "events ratio", "trajectory err (rad)", "CPU, dense 100 Hz (s)",
+                           "ours, 100 Hz (s)", "trajectory ratio"],
+                          [[r["method"], r["rtol"], r["duration_err_s"], r["size_err_rad"], r["events_cpu_s"],
+                            r["ours_events_cpu_s"], r["events_ratio"], r["trajectory_err_rad"], r["cpu_s"],
+                            r["ours_cpu_s"], r["ratio"]] for r in det["solve_ivp"]]),
         "",
-        f"Speed ratio at equal accuracy: median {np.median(ratios):.3g}x, range {min(ratios):.3g}-"
-        f"{max(ratios):.3g}x." if ratios else "Speed ratio: not resolved (no comparable point).",
+        (f"Speed ratio at equal slip-duration and slip-size error (events): median {np.median(eratios):.3g}x, "
+         f"range {min(eratios):.3g}-{max(eratios):.3g}x; >= 100x at "
+         f"{_where_100x(det['solve_ivp'], 'events_ratio')}." if eratios
+         else "Speed ratio on the slip events: not resolved (no comparable point)."),
+        "",
+        (f"Speed ratio at equal trajectory error (100 Hz samples on both sides): median {np.median(ratios):.3g}x, "
+         f"range {min(ratios):.3g}-{max(ratios):.3g}x; >= 100x at {_where_100x(det['solve_ivp'], 'ratio')}."
+         if ratios
+         else "Speed ratio on the trajectory: not resolved (no comparable point)."),
         "",
         (f"Stochastic `paper` scene, one landscape (seed {SEED}), output 10 Hz. Strong error: the largest "
         f"error of the first {sto['n_strong']} slip sizes, relative to their mean size, in "
@@ -309,7 +469,8 @@ def main() -> int:
             f"{s} {v:.2f}" for s, v in sto["strong_orders"].items()) + ".",
         "",
         (f"solve_ivp RK45 with the landscape as a Python callable (`Landscape`), {sto['t_strong']:g} s, "
-        "at equal strong error:"),
+        "with the stop event and no dense output, against the cheapest of our events-only runs (samples "
+        "at 0 and the end only) at equal strong error:"),
         "",
         benchlib.md_table(["rtol", "CPU (s)", "strong rel err", "slips", "ours CPU (s)", "speed ratio"],
                           [[r["rtol"], r["cpu_s"], r["strong_rel_err"], r["slips"], r["ours_cpu_s"], r["ratio"]]
@@ -323,12 +484,21 @@ def main() -> int:
         fig,
     ]
     targets = []
-    if ratios:
-        med = float(np.median(ratios))
-        targets.append(benchlib.Target(11, 0, "solve_ivp with events at equal accuracy (deterministic)", ">= 100x",
-                                       f"{med:.3g}x (median; {min(ratios):.3g}-{max(ratios):.3g}x)",
-                                       None if args.smoke else med >= 100,
-                                       "the report's speed-ratio item, not a numbered target"))
+    events_how = "durations and sizes; solve_ivp without dense output, ours with samples at 0 and the end only"
+    for what, key, rs, how in (("slip events", "events_ratio", eratios, events_how),
+                               ("trajectory", "ratio", ratios, "plate angle at 100 Hz on both sides")):
+        if rs:
+            med = float(np.median(rs))
+            pts = [x for x in det["solve_ivp"] if math.isfinite(x[key])]
+            low = min(pts, key=lambda x: x[key])
+            n_ok = sum(x[key] >= 100 for x in pts)
+            where = _where_100x(pts, key)
+            targets.append(benchlib.Target(
+                11, 0, f"solve_ivp with events at equal accuracy (deterministic, {what})", ">= 100x",
+                f"{med:.3g}x (median over the rtol ladder; {min(rs):.3g}-{max(rs):.3g}x)",
+                None if args.smoke else med >= 100,
+                f"{how}; >= 100x at {n_ok} of {len(pts)} rtols ({where}), lowest {low[key]:.3g}x at {low['method']} "
+                f"rtol {low['rtol']:g}; the report's speed-ratio item, not a numbered target"))
     benchlib.write_section(args.report, __file__, "What accuracy costs: work-precision and solve_ivp",
                            "\n".join(body), targets=targets)
     return 0
