@@ -7,23 +7,28 @@ fresh process (so that its peak RSS is its own): CPU seconds of the whole
 ``analyze_bag`` (bag decoding, torque estimator, grid, events, every stage
 and its uncertainties) without the likelihood's bootstrap bias correction,
 samples per CPU second, and the peak resident memory. Memory is compared
-between the two longest bags (both long enough for every block-bootstrap
-uncertainty to run, so that they do the same work; a record too short for
-them skips the bootstrap replicates and uses less). The bias correction
-(one more simulation and analysis of the record's length) is timed
-separately, on a bag of the ``recovery`` scene (on ``paper`` its fit does
+between the 1 h bag and the longest (both long enough for every
+block-bootstrap uncertainty to run, so that they do the same work; a record
+too short for them skips the bootstrap replicates and uses less): flat
+means within FLAT_TOLERANCE of the 1 h bag's resident memory over the
+imports; the growth is stated per rad of plate travel (what the analysis
+keeps grows with the plate angle: the angle-grid series, the likelihood
+grid, the base-block sums, the events) and per simulated second. The bias
+correction (simulations and analyses of records of the same length,
+``bootstrap_records`` of them) is timed separately, on a bag of the ``recovery`` scene (on ``paper`` its fit does
 not reach omega0 and the correction is refused before simulating: nothing
 to time). Target (issue 11, item 6): a 1 h, 1 kHz bag in <= 30 s of
 compute, memory flat in bag length.
 
 Usage::
 
-    nice -n 10 python bench/bench_analysis.py [--durations 900 3600 14400] [--scene paper]
+    nice -n 10 python bench/bench_analysis.py [--durations 900 3600 14400 28800] [--scene paper]
         [--correction-scene recovery] [--correction-duration 3600] [--smoke] [--report DIR]
 """
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import multiprocessing as mp
 import resource
@@ -34,7 +39,9 @@ from typing import Any
 
 import benchlib
 
-BENCH_PROTOCOL = 1
+BENCH_PROTOCOL = 2
+#: memory is flat when the longest bag's resident memory over the imports is within this fraction of the 1 h bag's
+FLAT_TOLERANCE = 0.10
 
 
 def _analyse(path: str, correction: bool, queue: Any) -> None:
@@ -74,8 +81,9 @@ def _in_child(target: Any, *args: Any) -> Any:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     benchlib.add_report_args(ap)
-    ap.add_argument("--durations", type=float, nargs="+", default=[900.0, 3600.0, 14400.0],
-                    help="simulated seconds of the bags (1 kHz encoder); memory is compared between the two longest")
+    ap.add_argument("--durations", type=float, nargs="+", default=[900.0, 3600.0, 14400.0, 28800.0],
+                    help="simulated seconds of the bags (1 kHz encoder, increasing); memory is compared between the "
+                         "3600 s bag (else the second longest) and the longest")
     ap.add_argument("--scene", default="paper")
     ap.add_argument("--no-correction", action="store_true", help="skip timing the bootstrap bias correction")
     ap.add_argument("--correction-scene", default="recovery",
@@ -132,24 +140,45 @@ def main(argv: list[str] | None = None) -> int:
           "ran" if r["blocks_resolved"] else "short record"] for r in rows])
     hours = [r for r in rows if abs(r["duration_s"] - 3600.0) < 1]
     hour = hours[0] if hours else None
-    a, b = (rows[-2], rows[-1]) if len(rows) >= 2 else (rows[-1], rows[-1])
+    b = rows[-1]
+    a = hour if hour is not None and hour is not b else (rows[-2] if len(rows) >= 2 else b)
     growth = b["rss_over_imports_MB"] - a["rss_over_imports_MB"]
-    flat = growth < 0.2 * max(a["rss_over_imports_MB"], 1.0) and a["blocks_resolved"] and b["blocks_resolved"]
+    rel = growth / max(a["rss_over_imports_MB"], 1.0)
+    d_rad, d_s = b["angle_rad"] - a["angle_rad"], b["duration_s"] - a["duration_s"]
+    per_rad = growth * 1e3 / d_rad if d_rad > 0 else float("nan")
+    per_ks = growth * 1e3 / d_s if d_s > 0 else float("nan")
+    flat = a is not b and rel <= FLAT_TOLERANCE and a["blocks_resolved"] and b["blocks_resolved"]
     met = (hour["cpu_s"] <= 30.0 and flat) if hour is not None and len(rows) >= 2 else None
-    corr_text = (f" The bootstrap bias correction of the likelihood (one more simulation and analysis of the same "
-                 f"length) is timed on a {corr['duration_s']:g} s bag of `{corr['scene']}` ({corr['samples']} "
+    steps = "; ".join(f"{r0['duration_s']:g} -> {r1['duration_s']:g} s: "
+                      f"{r1['rss_over_imports_MB'] - r0['rss_over_imports_MB']:+.0f} MB"
+                      for r0, r1 in itertools.pairwise(rows))
+    both = ("both with the block bootstrap running" if a["blocks_resolved"] and b["blocks_resolved"] else
+            "NOT comparable: a bag too short for the block bootstrap skipped it")
+    mem_text = (f" Memory from the {a['duration_s']:g} s bag ({a['rss_over_imports_MB']:.0f} MB over the imports) to "
+                f"the {b['duration_s']:g} s bag ({b['rss_over_imports_MB']:.0f} MB): {growth:+.0f} MB "
+                f"({100 * rel:+.0f} %), "
+                f"{per_rad:.0f} kB per rad of plate travel, {per_ks:.2f} MB per 1000 simulated s: "
+                f"{'flat' if flat else 'NOT flat'} (flat: within {100 * FLAT_TOLERANCE:.0f} % of the "
+                f"{a['duration_s']:g} s bag; {both}). Step by step: {steps}. "
+                "What grows is kept per plate angle, not per sample (the module docstring of "
+                "`shear_cell/analysis/stages/record.py` lists the buffers and their bytes per rad; the 1 mrad "
+                "grid series alone are 40 B per grid step, 40 kB/rad), plus the bag reader's index of the MCAP "
+                "chunks (held while the samples are read).")
+    corr_text = (f" The bootstrap bias correction of the likelihood (simulations and analyses of records of the "
+                 f"same length, `bootstrap_records` of them) is timed on a {corr['duration_s']:g} s bag of "
+                 f"`{corr['scene']}` ({corr['samples']} "
                  f"samples): the analysis takes {corr['cpu_without_s']:.1f} s CPU without it and "
                  f"{corr['cpu_with_s']:.1f} s with it ({'ran' if corr['ran'] else 'did not run'}), i.e. the "
                  f"correction costs {corr['correction_cpu_s']:.1f} s." if corr else "")
     body = (f"`analyze_bag` on MCAP bags of the `{args.scene}` scene (1 kHz encoder among every recorded topic), "
             f"each in a fresh process, without the likelihood's bootstrap bias correction; CPU seconds "
             f"(`time.process_time`) and peak resident memory (`ru_maxrss`; the imports alone take "
-            f"{base_rss:.0f} MB). Memory compared between the two longest bags (both with the block bootstrap "
-            f"running): {'flat' if flat else 'NOT flat'} ({growth:+.0f} MB).{corr_text}\n\n{table}\n")
+            f"{base_rss:.0f} MB).{mem_text}{corr_text}\n\n{table}\n")
     ref = hour or b
     measured = (f"{ref['cpu_s']:.1f} s CPU for {ref['duration_s']:g} s ({ref['samples_per_cpu_s']:.3g} samples/s); "
                 f"peak RSS over the imports {a['rss_over_imports_MB']:.0f} MB at {a['duration_s']:g} s, "
-                f"{b['rss_over_imports_MB']:.0f} MB at {b['duration_s']:g} s")
+                f"{b['rss_over_imports_MB']:.0f} MB at {b['duration_s']:g} s ({growth:+.0f} MB, {100 * rel:+.0f} %, "
+                f"{per_rad:.0f} kB/rad)")
     targets = [benchlib.Target(11, 6, "analysis of a 1 h, 1 kHz bag", "<= 30 s of compute, memory flat in bag length",
                                measured, met, "bootstrap bias correction timed separately")]
     benchlib.write_section(args.report, __file__, "Analysis speed and memory (bench_analysis)", body, targets=targets)

@@ -47,7 +47,7 @@ from shear_cell.analysis.stages.torque import TorqueResult, run_torque
 from shear_cell.analysis.stages.velocity import VelocityResult, run_velocity
 from shear_cell.analysis.sum_variable import SumVariable
 from shear_cell.analysis.torque_pdf import TorquePDF
-from shear_cell.analysis.uncertainty import BlockPlan, plan_for
+from shear_cell.analysis.uncertainty import BlockPlan, LagSums, plan_for
 from shear_cell.analysis.velocity import VelocityPDF
 from shear_cell.errors import AnalysisError, ParameterError
 from shear_cell.recording import messages as msgs
@@ -326,6 +326,18 @@ def _bootstrap_analysis(rec: RecordInfo, opts: AnalysisOptions) -> BootstrapAnal
     return analyse
 
 
+def _keep_lags(corr: CorrelationResult, lags: int) -> CorrelationResult:
+    """``corr`` with its per-block lag sums cut to the first ``lags`` lags (all the sum variable reads: the
+    table is (blocks, lags) and the number of blocks grows with the record)."""
+    ls = corr.lags
+    if ls is None or ls.S.shape[1] <= lags:
+        return corr
+    cut = LagSums(ls.S[:, :lags].copy(), ls.n[:, :lags].copy(),
+                  None if ls.A is None else ls.A[:, :lags].copy(), None if ls.B is None else ls.B[:, :lags].copy(),
+                  ls.total, ls.count, ls.mean)
+    return replace(corr, lags=cut)
+
+
 def _finalize(acc: Accumulator, opts: AnalysisOptions, scene: dict[str, Any], seed: int | None,
               bias_corrector: BootstrapCorrector | None) -> AnalysisResults:
     """Point estimates that size the blocks first (phi_c of tau and of tau_s), then every stage."""
@@ -355,16 +367,13 @@ def _finalize(acc: Accumulator, opts: AnalysisOptions, scene: dict[str, Any], se
     # 3. every stage with its uncertainties
     corr = run_correlation(grid.tau, grid.step, plan, opts, point) if point is not None else \
         CorrelationResult.failed("fit_failed", f"autocorrelation: {why}")
+    corr = _keep_lags(corr, max(opts.M, default=1) + 1)
     st_phi, st_tau = acc.stationary()
     torque = run_torque(grid.phi, grid.tau, events.phi_start, events.tau_start, st_phi, st_tau, plan, opts)
     sumvar = run_sum_variable(grid.tau, grid.step, plan, corr, opts)
     base = acc.base_blocks()
     fric = run_friction(fpoint, bins, base, plan, grid_tau=grid.tau, grid_v=grid.v, lik_data=lik_data,
                         inertia=rec.inertia, opts=opts, landscape_law=landscape_law, friction_law=friction_law)
-    land = run_landscape(grid.tau, grid.v, grid.step, fric.tau_d_fit, plan, opts, opts, rate=rec.rate,
-                         window=opts.window, polyorder=opts.polyorder)
-    ev = run_events(events, plan, opts, release_threshold=rec.release_threshold,
-                    sample_period=1.0 / rec.rate if rec.rate > 0 else math.nan)
     try:
         vpdf: VelocityPDF | None = acc.velocity_pdf()
     except AnalysisError as err:
@@ -372,6 +381,14 @@ def _finalize(acc: Accumulator, opts: AnalysisOptions, scene: dict[str, Any], se
         notes.append(f"velocity: {err}")
     vel = run_velocity(vpdf, grid, events, base, plan, kappa=rec.kappa, confidence=opts.confidence,
                        min_events=opts.min_events)
+    # the likelihood grid and the base-block sums are used up: free them before the spectrum's lag sums
+    del lik_data, ftau, fv, base
+    acc.release_friction_grid()
+    acc.release_base_blocks()
+    land = run_landscape(grid.tau, grid.v, grid.step, fric.tau_d_fit, plan, opts, opts, rate=rec.rate,
+                         window=opts.window, polyorder=opts.polyorder)
+    ev = run_events(events, plan, opts, release_threshold=rec.release_threshold,
+                    sample_period=1.0 / rec.rate if rec.rate > 0 else math.nan)
     notes += ([sumvar.note] if sumvar.note else []) + list(fric.notes) + list(land.notes)
     stages = Stages(corr, torque, sumvar, fric, land, ev, vel)
     return AnalysisResults(opts, rec, grid, plan, stages, st_phi, st_tau, scene, tuple(notes))
@@ -580,6 +597,9 @@ def analyze_bag(path: str | Path, *, options: AnalysisOptions | None = None, enc
             # chunk is analysed (memory growing with the bag's length)
             for ch in itertools.chain((first,), chunks):
                 yield ch["t"], ch["position"][:, i_m], ch["position"][:, i_p]
+            # every sample read: close the bag now, not after the stages (the reader's index of the bag's
+            # chunks grows with its length)
+            bag.close()
 
         cb = (lambda n: progress(n, total)) if progress is not None else None
         corrector = None

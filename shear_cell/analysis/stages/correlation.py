@@ -20,7 +20,7 @@ from shear_cell.analysis.results import Code, Estimate
 from shear_cell.analysis.uncertainty import BlockPlan, LagSums, interval, lag_sums
 from shear_cell.errors import AnalysisError
 
-__all__ = ["CorrelationOptions", "CorrelationResult", "correlation_point", "run_correlation"]
+__all__ = ["REPLICATE_BATCH_VALUES", "CorrelationOptions", "CorrelationResult", "correlation_point", "run_correlation"]
 
 
 @dataclass(frozen=True)
@@ -37,6 +37,10 @@ class CorrelationOptions:
         require(self, "acf_min_lag", is_pos(self.acf_min_lag, allow_zero=True), "a lag >= 0 (rad)")
         require(self, "acf_min_acf", is_pos(self.acf_min_acf) and self.acf_min_acf < 1, "a value in (0, 1)")
         chain_post_init(self, CorrelationOptions)
+
+
+#: values (replicates x lags) of the replicates' autocovariances formed at once (memory bound, 8 bytes each)
+REPLICATE_BATCH_VALUES = 1 << 18
 
 
 def _max_lag(n: int, step: float, opts: CorrelationOptions) -> int:
@@ -131,11 +135,14 @@ def run_correlation(x: np.ndarray, step: float, plan: BlockPlan, opts: Correlati
     lags = point.lags
     reps = np.empty((plan.replicates, 2))
     acfs = np.empty((plan.replicates, lags.size))
-    cs = ls.autocovariances(plan.weights)
-    for i in range(plan.replicates):
-        acf = cs[i] / cs[i, 0]
-        acfs[i] = acf
-        reps[i] = _refit(acf, lags, opts)
+    # the replicates' autocovariances a batch of rows at a time (the product's temporaries are (rows, lags))
+    rows = max(1, REPLICATE_BATCH_VALUES // max(lags.size, 1))
+    for lo in range(0, plan.replicates, rows):
+        cs = ls.autocovariances(plan.weights[lo:lo + rows])
+        for i, c in enumerate(cs, start=lo):
+            acf = c / c[0]
+            acfs[i] = acf
+            reps[i] = _refit(acf, lags, opts)
     phi_c = interval(point.phi_c, reps[:, 0], plan, positive=True)
     amp = interval(point.amplitude, reps[:, 1], plan, positive=True)
     return CorrelationResult(phi_c, amp, point, np.std(acfs, axis=0, ddof=1), reps[:, 0], ls)

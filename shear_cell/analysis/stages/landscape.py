@@ -14,6 +14,7 @@ autocorrelation (same bootstrap).
 from __future__ import annotations
 
 import math
+from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,11 +25,11 @@ from shear_cell.analysis.option_fields import chain_post_init, is_int, is_pos, o
 from shear_cell.analysis.results import Code, Estimate
 from shear_cell.analysis.spectrum import SpectrumFit, fit_ou_spectrum, lag_window_spectrum
 from shear_cell.analysis.stages.correlation import CorrelationOptions, correlation_point, run_correlation
-from shear_cell.analysis.uncertainty import BlockPlan, interval, lag_sums
-from shear_cell.errors import AnalysisError
+from shear_cell.analysis.uncertainty import BlockPlan, interval
+from shear_cell.errors import AnalysisError, ParameterError
 
 __all__ = ["CORNER_MAX_FRACTION", "LandscapeOptions", "LandscapeResult", "estimator_wavenumber_limit",
-           "run_landscape", "spectrum_estimates"]
+           "replicate_autocovariances", "run_landscape", "spectrum_estimates"]
 
 #: the fitted corner a must lie below this fraction of the largest fitted wavenumber (a decade of 2D/k^2 above
 #: it at the default k range); else the spectrum is flat (white noise) and D, a are at the range's bound
@@ -119,6 +120,48 @@ def _fit(c: np.ndarray, step: float, n: int, k_max: float, start: tuple[float, f
 REPLICATE_BATCH_VALUES = 1 << 20
 
 
+def replicate_autocovariances(x: np.ndarray, plan: BlockPlan, nlag: int,
+                              rows: int) -> Iterator[tuple[int, np.ndarray]]:
+    """The block-bootstrap replicates' autocovariances of ``x`` at lags 0..nlag-1, ``rows`` replicates at a time.
+
+    Yields ``(first replicate, (rows, nlag) array)``, the values of
+    ``lag_sums(x, plan, nlag - 1, mean_terms=False).autocovariances(W)`` for
+    the rows of the plan's weights (NaN where a lag has no pair), without
+    the (blocks, nlag) table of per-block lag sums: each block's lagged
+    products (one FFT) are added into the batch's sums straight away and
+    recomputed for the next batch. Memory O(rows nlag), independent of the
+    number of blocks (which grows with the record up to ``max_blocks``).
+    """
+    x = np.asarray(x, dtype=float)
+    n = x.size
+    J = int(min(nlag - 1, n - 1))
+    if J < 1:
+        raise ParameterError("replicate_autocovariances.nlag", nlag, f"an integer in [2, {n}]")
+    d = x - float(x.mean())
+    edges = plan.bounds(n)
+    lags = np.arange(J + 1)
+    for lo in range(0, plan.replicates, max(1, int(rows))):
+        W = plan.weights[lo:lo + max(1, int(rows))]
+        s = np.zeros((W.shape[0], J + 1))
+        nj = np.zeros((W.shape[0], J + 1))
+        for b in range(edges.size - 1):
+            start, end = int(edges[b]), int(edges[b + 1])
+            w = W[:, b]
+            if end <= start or not w.any():
+                continue
+            seg = d[start: min(end + J, n)]
+            blk = d[start:end]
+            nfft = 1 << math.ceil(math.log2(seg.size + blk.size))
+            cc = np.fft.irfft(np.conj(np.fft.rfft(blk, nfft)) * np.fft.rfft(seg, nfft), nfft)
+            m = min(J + 1, seg.size)
+            s[:, :m] += w[:, None] * cc[:m]
+            nj += w[:, None] * np.maximum(np.minimum(end, n - lags) - start, 0)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            s /= nj
+        del nj
+        yield lo, s
+
+
 def spectrum_estimates(tau_s: np.ndarray, step: float, plan: BlockPlan, *, nperseg: int,
                        k_max: float) -> tuple[Estimate, Estimate, Estimate, SpectrumFit, tuple[str, ...]]:
     """(D, a, std) of the series ``tau_s`` (N m on a ``step`` rad grid) from its spectrum, block-bootstrapped.
@@ -134,11 +177,10 @@ def spectrum_estimates(tau_s: np.ndarray, step: float, plan: BlockPlan, *, npers
     sp = _fit(_autocov(tau_s, nlag), step, n, k_max)
     reps = np.full((plan.replicates, 3), np.nan)
     if plan.resolved:
-        ls = lag_sums(tau_s, plan, nlag - 1, mean_terms=False)
         # replicates' autocovariances a batch of rows at a time: (rows, nlag) arrays, bounded whatever the length
         rows = max(1, REPLICATE_BATCH_VALUES // max(nlag, 1))
-        for lo in range(0, plan.replicates, rows):
-            cs = np.nan_to_num(ls.autocovariances(plan.weights[lo:lo + rows]))
+        for lo, batch in replicate_autocovariances(tau_s, plan, nlag, rows):
+            cs = np.nan_to_num(batch, copy=False)
             for i, c in enumerate(cs, start=lo):
                 try:
                     f = _fit(c, step, n, k_max, start=(sp.D, sp.a) if sp.resolved else None)

@@ -4,12 +4,17 @@ Per-sample work (the torque estimator the ``torque_estimator`` node runs,
 the slip detector, velocity histogram, velocity-binned torque sums,
 stationary points, resampling on the plate-angle grid) runs chunk by chunk
 with bounded state, so memory does not grow with the bag's duration except
-for what is kept: the series on the plate-angle grid (torque and velocity,
-16 bytes per grid step: 16 MB per 1000 rad at 1 mrad), the friction grid,
-the event list, and per-sample sums on short plate-angle "base blocks"
-(``BASE_BLOCK_STEPS`` grid steps) that the bootstrap later merges into its
-blocks (the block length depends on the correlation angle, known only at
-the end).
+for what is kept, which grows with the plate travel, not with the samples:
+the series on the plate-angle grid (angle, time, torque, velocity, spring
+stretch: 40 bytes per grid step, 40 MB per 1000 rad at 1 mrad), the
+likelihood grid (torque and velocity in float32: 8 bytes per
+``friction_grid_step``, 40 MB per 1000 rad at 0.2 mrad), the event list
+and stationary points, and per-sample sums on short plate-angle "base
+blocks" (``BASE_BLOCK_STEPS`` grid steps; float32 cells of velocity bin x
+4 sums, about 19 MB per 1000 rad with 60 bins) that the bootstrap later
+merges into its blocks (the block length depends on the correlation angle,
+known only at the end). :meth:`Accumulator.finish` joins each series'
+per-chunk pieces into one array (no second copy later).
 """
 from __future__ import annotations
 
@@ -167,35 +172,67 @@ class BaseBlockSums:
 
 
 def _cat(parts: list[np.ndarray]) -> np.ndarray:
+    """One array of the parts (the part itself when there is one: no copy)."""
+    if len(parts) == 1:
+        return parts[0]
     return np.concatenate(parts) if parts else np.empty(0)
 
 
+def _consolidate(parts: list[np.ndarray]) -> None:
+    """Replace the parts by their concatenation, in place (one copy alive at a time, not two)."""
+    whole = _cat(parts)
+    parts.clear()
+    parts.append(whole)
+
+
 class _GrowingBlocks:
-    """Dense per-base-block arrays of shape (blocks, cells, columns) that grow with the plate angle."""
+    """Per-base-block arrays of shape (blocks, cells, columns) that grow with the plate angle.
+
+    Each :meth:`add` keeps the dense piece of the blocks it touched (a chunk
+    of samples covers a few blocks); :meth:`used` adds the pieces into one
+    float64 array. No growing array is reallocated while the record is read
+    (the reallocation held the old and the new array at once). The pieces are
+    float32 (half the bytes): counts stay exact (a chunk of more than
+    2**24 samples keeps float64) and the sums of one chunk's velocities and
+    torques round at 6e-8 relative, far below the scatter of the binned
+    means they form.
+    """
 
     def __init__(self, cells: int, columns: int) -> None:
         self.cells, self.columns = cells, columns
-        self.data = np.zeros((0, cells, columns))
+        self.pieces: list[tuple[int, np.ndarray]] = []
+        self.blocks = 0
 
     def add(self, block: np.ndarray, cell: np.ndarray, values: np.ndarray) -> None:
         """Add ``values`` (n, columns) at (block, cell) pairs (bincount per column, no python loop per item)."""
         if block.size == 0:
             return
         lo, hi = int(block.min()), int(block.max()) + 1
-        if hi > self.data.shape[0]:
-            new = np.zeros((max(hi, 2 * self.data.shape[0]), self.cells, self.columns))
-            new[: self.data.shape[0]] = self.data
-            self.data = new
         flat = (block - lo) * self.cells + cell
         size = (hi - lo) * self.cells
+        exact = block.size < 2**24            # float32 counts are exact below 2**24 (see the class docstring)
+        piece = np.empty((hi - lo, self.cells, self.columns), dtype=np.float32 if exact else float)
         for c in range(self.columns):
-            self.data[lo:hi, :, c] += np.bincount(flat, values[:, c], minlength=size).reshape(hi - lo, self.cells)
+            piece[:, :, c] = np.bincount(flat, values[:, c], minlength=size).reshape(hi - lo, self.cells)
+        self.pieces.append((lo, piece))
+        self.blocks = max(self.blocks, hi)
 
     def used(self, n: int) -> np.ndarray:
-        """The first ``n`` blocks (zero-padded)."""
-        if self.data.shape[0] >= n:
-            return self.data[:n].copy()
-        return np.concatenate([self.data, np.zeros((n - self.data.shape[0], self.cells, self.columns))])
+        """The first ``n`` blocks (zero-padded), the pieces added up (then kept as one piece)."""
+        out = np.zeros((n, self.cells, self.columns))
+        for lo, piece in self.pieces:
+            k = max(0, min(piece.shape[0], n - lo))
+            out[lo:lo + k] += piece[:k]
+        if self.blocks <= n:
+            self.pieces = [(0, out)]
+        return out
+
+    def first_column(self) -> np.ndarray:
+        """Sum of the first cell's first column per block (all blocks held)."""
+        out = np.zeros(self.blocks)
+        for lo, piece in self.pieces:
+            out[lo:lo + piece.shape[0]] += piece[:, 0, 0]
+        return out
 
 
 class Accumulator:
@@ -258,8 +295,23 @@ class Accumulator:
         self._consume(self.est.push(t, theta_d, phi))
 
     def finish(self) -> None:
-        """Flush the estimator's last samples."""
+        """Flush the estimator's last samples and join the per-chunk pieces (one array per series, so that
+        :meth:`series` and :meth:`friction_grid` return them without a second copy)."""
         self._consume(self.est.flush())
+        for parts in (self.g_phi, self.g_tau, self.g_v, self.g_t, self.g_s, self.f_tau, self.f_v, self.stat_tau,
+                      self.stat_phi):
+            _consolidate(parts)
+
+    def release_base_blocks(self) -> None:
+        """Drop the per-base-block sums (once the friction and velocity stages have used them)."""
+        self._counts = _GrowingBlocks(1, 2)
+        self._binned = _GrowingBlocks(self._binned.cells, 4)
+
+    def release_friction_grid(self) -> None:
+        """Drop the likelihood grid (once the friction stage has used it: with the angle grid the largest
+        per-angle buffer, 8 bytes per friction_grid_step)."""
+        self.f_tau.clear()
+        self.f_v.clear()
 
     def _consume(self, e: TorqueEstimate) -> None:
         if len(e) == 0:
@@ -282,8 +334,11 @@ class Accumulator:
             fg = self.fgrid.push(e.phi, e.t, e.tau, e.v)
             if fg.phi.size and not math.isfinite(self.f_phi0):
                 self.f_phi0 = float(fg.phi[0])
-            self.f_tau.append(fg.values[0])
-            self.f_v.append(fg.values[1])
+            # float32: 8 bytes a point instead of 16 (the likelihood grid is the densest per-angle buffer); its
+            # rounding (6e-8 relative) is far below the estimator noise the likelihood fits, which computes in
+            # float64
+            self.f_tau.append(fg.values[0].astype(np.float32))
+            self.f_v.append(fg.values[1].astype(np.float32))
         self._stationary(e, moving)
 
     def _base_sums(self, e: TorqueEstimate, moving: np.ndarray) -> None:
@@ -333,7 +388,7 @@ class Accumulator:
         return _cat(self.stat_phi), _cat(self.stat_tau)
 
     def friction_grid(self) -> tuple[np.ndarray, np.ndarray, float]:
-        """(torque N m, velocity rad/s, angle of the first point rad) on the likelihood grid."""
+        """(torque N m, velocity rad/s, angle of the first point rad) on the likelihood grid (float32 arrays)."""
         return _cat(self.f_tau), _cat(self.f_v), self.f_phi0
 
     def binned(self, min_count: int) -> VelocityBins:
@@ -352,7 +407,7 @@ class Accumulator:
 
     def base_blocks(self) -> BaseBlockSums:
         """Per-base-block sample counts and binned sums (see the module docstring)."""
-        used = np.flatnonzero(self._counts.data[:, 0, 0] > 0)
+        used = np.flatnonzero(self._counts.first_column() > 0)
         n = int(used[-1]) + 1 if used.size else 0
         counts = self._counts.used(n)[:, 0, :]
         return BaseBlockSums(self.base_origin, self.base_len, counts[:, 0], counts[:, 1], self._binned.used(n))

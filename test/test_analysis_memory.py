@@ -1,0 +1,182 @@
+"""The analysis' working memory: bounded buffers that give the same numbers as the unbounded computation."""
+from __future__ import annotations
+
+import math
+import tracemalloc
+import types
+
+import numpy as np
+import pytest
+
+import shear_cell.analysis.stages.record as record_stage
+from shear_cell.analysis.options import AnalysisOptions
+from shear_cell.analysis.pipeline import _accumulator, analyze_arrays
+from shear_cell.analysis.stages.landscape import replicate_autocovariances
+from shear_cell.analysis.uncertainty import lag_sums, plan_blocks
+
+
+def _ar1(n: int, rho: float, seed: int) -> np.ndarray:
+    rng = np.random.default_rng(seed)
+    e = rng.standard_normal(n)
+    x = np.empty(n)
+    x[0] = e[0]
+    for i in range(1, n):
+        x[i] = rho * x[i - 1] + math.sqrt(1 - rho * rho) * e[i]
+    return 0.1 + 0.01 * x
+
+
+def _plan(n: int, blocks: int, seed: int = 3):
+    # phi_c chosen so that the span cuts into exactly `blocks` blocks of 5 phi_c (1 grid step = 1 mrad)
+    span = (n - 1) * 1e-3
+    return plan_blocks(0.0, span, span / (5.0 * blocks) * 0.999, replicates=40, seed=seed, max_blocks=blocks)
+
+
+def test_replicate_autocovariances_equal_the_per_block_lag_table_and_a_direct_sum() -> None:
+    x = _ar1(3000, 0.95, 1)
+    plan = _plan(x.size, 12)
+    assert plan.resolved and plan.count == 12
+    nlag = 400
+    ref = lag_sums(x, plan, nlag - 1, mean_terms=False).autocovariances(plan.weights)
+    for rows in (1, 7, plan.replicates):
+        got = np.full_like(ref, np.nan)
+        for lo, batch in replicate_autocovariances(x, plan, nlag, rows):
+            assert batch.shape[0] <= rows and batch.shape[1] == nlag
+            got[lo:lo + batch.shape[0]] = batch
+        np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-18)
+    # independent of both: the replicate's sums of lagged products written out, block by block
+    d = x - x.mean()
+    edges = plan.bounds(x.size)
+    w = plan.weights[5]
+    for j in (0, 1, 57, nlag - 1):
+        s = sum(w[b] * float(np.dot(d[edges[b]:min(edges[b + 1], x.size - j)],
+                                     d[edges[b] + j:min(edges[b + 1], x.size - j) + j]))
+                for b in range(plan.count))
+        cnt = sum(w[b] * max(min(edges[b + 1], x.size - j) - edges[b], 0) for b in range(plan.count))
+        assert ref[5, j] == pytest.approx(s / cnt, rel=1e-10)
+
+
+def _peak_bytes(x: np.ndarray, plan, nlag: int, rows: int) -> int:
+    tracemalloc.start()
+    try:
+        for _lo, _batch in replicate_autocovariances(x, plan, nlag, rows):
+            pass
+        return tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+
+
+def test_replicate_autocovariances_memory_does_not_grow_with_the_number_of_blocks() -> None:
+    """The (blocks, lags) table is never formed: 4x the blocks (4x the record) adds only the series' copy."""
+    nlag, rows = 2048, 8
+    short = _ar1(20_000, 0.99, 2)
+    long = _ar1(80_000, 0.99, 2)
+    p_short, p_long = _plan(short.size, 10), _plan(long.size, 40)
+    assert (p_short.count, p_long.count) == (10, 40)
+    peak_short = _peak_bytes(short, p_short, nlag, rows)
+    peak_long = _peak_bytes(long, p_long, nlag, rows)
+    table_long = 2 * p_long.count * nlag * 8          # S and n of lag_sums for the long record
+    assert peak_long - long.nbytes < table_long
+    # what grows is the centred copy of the series (8 bytes a point), not the replicate buffers
+    assert peak_long - peak_short < 1.5 * (long.nbytes - short.nbytes)
+
+
+def _encoder(seed: int, n: int, rate: float = 1000.0):
+    """Stick-slip-like plate motion (bursts of velocity), quantized encoder angles (rad)."""
+    rng = np.random.default_rng(seed)
+    t = np.arange(n) / rate
+    v = np.maximum(0.0, np.sin(2 * np.pi * t / 3.0) + 0.3 * rng.standard_normal(n).cumsum() / np.sqrt(n)) * 0.05
+    phi = np.concatenate([[0.0], np.cumsum(v[1:] / rate)])
+    theta_d = phi + (0.1 + 0.01 * np.sin(phi * 7.0)) / 0.36
+    q = 3e-5
+    return t, np.round(theta_d / q) * q, np.round(phi / q) * q
+
+
+def test_base_block_pieces_add_up_to_the_sums_of_one_pass() -> None:
+    """Per-chunk pieces of the base-block sums equal the same sums taken over the whole record at once; the
+    series are joined once; the likelihood grid is float32 and can be released."""
+    t, th, ph = _encoder(4, 60_000)
+    opts = AnalysisOptions(velocity_threshold=0.005)
+    whole = _accumulator(0.36, 0.01, 1000.0, 0.005, opts)
+    whole.push(t, th, ph)
+    whole.finish()
+    pieces = _accumulator(0.36, 0.01, 1000.0, 0.005, opts)
+    for i in range(0, t.size, 7_001):
+        pieces.push(t[i:i + 7_001], th[i:i + 7_001], ph[i:i + 7_001])
+    pieces.finish()
+    a, b = whole.base_blocks(), pieces.base_blocks()
+    assert a.samples.size > 20 and len(pieces._binned.pieces) == 1        # joined into one piece
+    np.testing.assert_array_equal(a.samples, b.samples)
+    np.testing.assert_array_equal(a.moving, b.moving)
+    # the pieces are float32: sums agree to its rounding, counts exactly
+    np.testing.assert_array_equal(a.binned[..., 0], b.binned[..., 0])
+    np.testing.assert_allclose(a.binned, b.binned, rtol=3e-7, atol=1e-12)
+    assert a.binned.dtype == np.float64
+    assert 0 < a.samples.sum() <= whole.n
+    # the series are joined once (no second copy when asked again)
+    assert pieces.series().tau is pieces.series().tau
+    ftau, fv, _ = pieces.friction_grid()
+    assert ftau.dtype == np.float32 and fv.dtype == np.float32
+    pieces.release_friction_grid()
+    assert pieces.friction_grid()[0].size == 0
+
+
+@pytest.fixture(scope="module")
+def synthetic():
+    from test_analysis_pipeline import _synthetic
+
+    t, th, ph, _, _ = _synthetic(0)
+    return t, th, ph
+
+
+def _analyse(t: np.ndarray, th: np.ndarray, ph: np.ndarray) -> dict[str, object]:
+    # blocks of 1 phi_c so that this short record resolves its uncertainties (every estimate has an error)
+    opts = AnalysisOptions(friction_bias_correction="none", min_blocks=4, min_block_correlation_angles=0.5,
+                           block_correlation_angles=1.0)
+    return analyze_arrays(t, th, ph, kappa=0.99, inertia=0.05, rate=1000.0, resolution=3e-5, options=opts).to_flat()
+
+
+def test_float32_likelihood_grid_changes_no_estimate_visibly(synthetic, monkeypatch) -> None:
+    """The likelihood grid kept in float32 gives every estimate within 1e-3 of its error bar of the float64 run."""
+    t, th, ph = synthetic
+    f32 = _analyse(t, th, ph)
+    proxy = types.SimpleNamespace(**{k: getattr(np, k) for k in dir(np) if not k.startswith("__")})
+    proxy.float32 = np.float64
+    with monkeypatch.context() as m:
+        m.setattr(record_stage, "np", proxy)        # the accumulator's float32 becomes float64
+        f64 = _analyse(t, th, ph)
+    assert f32["friction.method"] == f64["friction.method"] == "likelihood"
+    compared = 0
+    for k, v in f64.items():
+        err = f64.get(k + "_err")
+        if isinstance(v, float) and isinstance(err, float) and math.isfinite(err) and err > 0:
+            got = f32[k]
+            assert isinstance(got, float) and abs(got - v) <= 1e-3 * err, k
+            compared += 1
+    assert compared >= 10
+
+
+def test_correlation_lag_sums_cut_to_the_sum_variable_give_the_same_sum_variable() -> None:
+    """The correlation stage's per-block lag table, kept only to the largest M, gives the sum variable's
+    replicates exactly as the full table does (and the full table gives them as a fresh lag_sums would)."""
+    from shear_cell.analysis.pipeline import _keep_lags
+    from shear_cell.analysis.stages.correlation import correlation_point, run_correlation
+    from shear_cell.analysis.stages.sum_variable import run_sum_variable
+
+    opts = AnalysisOptions()
+    x = _ar1(30_000, math.exp(-1e-3 / 0.3), 5)          # phi_c 0.3 rad on the 1 mrad grid
+    point = correlation_point(x, 1e-3, opts)
+    plan = plan_blocks(0.0, (x.size - 1) * 1e-3, point.phi_c, replicates=40, seed=2)
+    assert plan.resolved
+    corr = run_correlation(x, 1e-3, plan, opts, point)
+    assert corr.lags is not None and corr.lags.S.shape[1] == point.lags.size
+    cut = _keep_lags(corr, max(opts.M) + 1)
+    assert cut.lags is not None and cut.lags.S.shape == (plan.count, max(opts.M) + 1)
+    full = run_sum_variable(x, 1e-3, plan, corr, opts).flat()
+    short = run_sum_variable(x, 1e-3, plan, cut, opts).flat()
+    fresh = run_sum_variable(x, 1e-3, plan, type(corr)(corr.phi_c, corr.amplitude, corr.fit, corr.acf_err,
+                                                      corr.phi_c_replicates, None), opts).flat()
+    assert any(k.endswith("_err") and v for k, v in full.items())
+    assert short == full
+    for k, v in full.items():
+        if isinstance(v, list) and v and isinstance(v[0], float):
+            np.testing.assert_allclose(fresh[k], v, rtol=1e-9, equal_nan=True)
