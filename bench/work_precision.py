@@ -32,12 +32,10 @@ import argparse
 import json
 import math
 import sys
-import time
 from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
-from scipy.integrate import solve_ivp
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
@@ -50,7 +48,6 @@ from shear_cell.plate.convergence import (
     simulate_stick_slip,
     stick_slip_errors,
 )
-from shear_cell.plate.friction import friction_params, static_threshold, tau_d
 from shear_cell.plate.landscape import Landscape
 from shear_cell.plate.simulator import max_dt
 from shear_cell.scenes import load_scene
@@ -79,53 +76,11 @@ def _best_cost_at(rows: list[dict], key: str, err: float) -> float:
 
 def ivp_events(scene: Scene, t_end: float, *, landscape: Callable[[float], float] | None = None,
                method: str = "RK45", rtol: float = 1e-6, atol: float = 1e-9) -> StickSlipRun:
-    """The slips of ``scene`` by ``solve_ivp`` with the stop event and no dense output (closed-form sticks).
-
-    What a user who wants only the slip events would write: the same
-    right-hand side, event and closed-form sticks as
-    :func:`~shear_cell.plate.convergence.reference_stick_slip`, without
-    ``dense_output`` and without angle samples (the returned ``t``, ``phi``
-    are empty). solve_ivp locates the event on its own step interpolant
-    either way, so the slips are those of the dense run.
-    """
-    omega = float(scene.drive.omega)
-    law, p = friction_params(scene.friction)
-    kappa, inertia = float(scene.spring.kappa), float(scene.plate.inertia)
-    thr = static_threshold(law, p)
-    ts = (lambda _phi: 0.0) if landscape is None else landscape
-
-    def rhs(_t: float, y: np.ndarray) -> list[float]:
-        s, phi, v = y
-        return [omega - v, v, (kappa * s - tau_d(law, p, v) - ts(phi)) / inertia]
-
-    def stopped(_t: float, y: np.ndarray) -> float:
-        return float(y[2])
-
-    stopped.terminal = True  # type: ignore[attr-defined]
-    stopped.direction = -1.0  # type: ignore[attr-defined]
-    det_t, det_phi, stop_t, stop_phi = [], [], [], []
-    cpu0 = time.process_time()
-    t, s, phi = 0.0, 0.0, 0.0
-    while True:
-        t_det = max(t + ((thr + ts(phi)) / kappa - s) / omega, t)
-        if t_det >= t_end:
-            break
-        s = s + omega * (t_det - t)
-        sol = solve_ivp(rhs, (t_det, t_end), [s, phi, 0.0], method=method, rtol=rtol, atol=atol, events=stopped)
-        if sol.status == -1:
-            raise AnalysisError(f"solve_ivp failed at t = {t_det} s: {sol.message}")
-        if sol.status != 1:  # reached t_end while slipping
-            break
-        det_t.append(t_det)
-        det_phi.append(phi)
-        s, phi = float(sol.y_events[0][0][0]), float(sol.y_events[0][0][1])
-        t = float(sol.t_events[0][0])
-        stop_t.append(t)
-        stop_phi.append(phi)
-    cpu = time.process_time() - cpu0
-    empty = np.zeros(0)
-    return StickSlipRun(np.array(det_t), np.array(stop_t), np.array(det_phi), np.array(stop_phi), empty, empty,
-                        cpu)
+    """The slips of ``scene`` by ``solve_ivp`` with the stop event and no dense output (closed-form sticks):
+    what a user who wants only the slip events would write
+    (:func:`~shear_cell.plate.convergence.reference_stick_slip` with ``dense_output=False``)."""
+    return reference_stick_slip(scene, t_end, landscape=landscape, method=method, rtol=rtol, atol=atol,
+                                dense_output=False)
 
 
 def events_only(scene: Scene, t_end: float, *, seed: int = 0, scheme: SchemeName, dt: float) -> StickSlipRun:

@@ -13,31 +13,25 @@ time) gives the Simulator's ground truth sample by sample on ``paper`` and
 """
 from __future__ import annotations
 
-import shutil
 import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
+from c_build import build_c
 
 from shear_cell.plate import Simulator
 from shear_cell.plate.landscape import Landscape
 from shear_cell.scenes import load_scene
 from shear_cell.scenes.spec import LandscapeSpec
 
-C_DIR = Path(__file__).resolve().parents[1] / "bench" / "c_reference"
 # ground-truth record of the C program: t, theta_D, s, phi, omega_D, omega_D - v, v, kappa s, kappa s, tau, tau_d, tau_s
 C_T, C_TH, C_S, C_PHI, C_V, C_TD, C_TS = 0, 1, 2, 3, 6, 10, 11
 
 
 @pytest.fixture(scope="module")
 def simulate_c(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    gcc = shutil.which("gcc")
-    if gcc is None:
-        pytest.skip("gcc not found: the C reference cannot be built")
-    exe = tmp_path_factory.mktemp("c") / "simulate"
-    subprocess.run([gcc, "-O2", "-o", str(exe), str(C_DIR / "simulate.c"), "-lm"], check=True)
-    return exe
+    return build_c(tmp_path_factory, "simulate.c")
 
 
 def _angles(seed: int) -> np.ndarray:

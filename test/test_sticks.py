@@ -9,12 +9,12 @@ drives, the two give the same detachment and stop times.
 """
 from __future__ import annotations
 
-import shutil
 import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
+from c_build import build_c
 
 from shear_cell.plate import Simulator
 from shear_cell.scenes.spec import (
@@ -28,7 +28,6 @@ from shear_cell.scenes.spec import (
     SpringSpec,
 )
 
-SOURCE = Path(__file__).resolve().parents[1] / "bench" / "c_reference" / "stickslip.c"
 DAY = 86400.0
 KAPPA, INERTIA, TAU0, DTAU = 0.36, 0.01, 0.1, 0.01
 DT = 1e-3
@@ -36,12 +35,7 @@ DT = 1e-3
 
 @pytest.fixture(scope="module")
 def stickslip(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    gcc = shutil.which("gcc")
-    if gcc is None:
-        pytest.skip("gcc not found: the C reference loop cannot be built")
-    exe = tmp_path_factory.mktemp("c") / "stickslip"
-    subprocess.run([gcc, "-O2", "-o", str(exe), str(SOURCE), "-lm"], check=True)
-    return exe
+    return build_c(tmp_path_factory, "stickslip.c")
 
 
 def _c_transitions(exe: Path, w0: float, slope: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -113,7 +113,7 @@ def _check_reference_scene(scene: Scene) -> float:
 
 def reference_stick_slip(scene: Scene, t_end: float, *, landscape: Landscape | None = None,
                          method: str = "DOP853", rtol: float = 1e-12, atol: float = 1e-15,
-                         sample_rate: float | None = None) -> StickSlipRun:
+                         sample_rate: float | None = None, dense_output: bool = True) -> StickSlipRun:
     """Stick-slip run of ``scene`` by ``solve_ivp`` with event detection (closed-form sticks).
 
     Parameters
@@ -130,6 +130,11 @@ def reference_stick_slip(scene: Scene, t_end: float, *, landscape: Landscape | N
         Passed to :func:`scipy.integrate.solve_ivp`.
     sample_rate : float, optional
         Rate (Hz) of the returned angle samples (default ``output.rate``).
+    dense_output : bool
+        False: the slip events only, as a user who needs no trajectory would
+        run it (no dense output; the returned ``t`` and ``phi`` are empty).
+        solve_ivp locates the stop event on its own step interpolant either
+        way, so the slips are those of the dense run.
 
     Raises
     ------
@@ -144,7 +149,7 @@ def reference_stick_slip(scene: Scene, t_end: float, *, landscape: Landscape | N
     thr = static_threshold(law, p)
     rate = scene.output.rate if sample_rate is None else sample_rate
     period = 1.0 / rate  # sample k at k * period, as the simulator
-    t_samples = np.arange(math.floor(t_end / period) + 1) * period
+    t_samples = np.arange(math.floor(t_end / period) + 1) * period if dense_output else np.zeros(0)
     t_samples = t_samples[t_samples <= t_end]
     phi_samples = np.zeros(t_samples.size)
     ts = (lambda _phi: 0.0) if landscape is None else landscape
@@ -170,12 +175,12 @@ def reference_stick_slip(scene: Scene, t_end: float, *, landscape: Landscape | N
             break
         s = s + omega * (t_det - t)
         sol = solve_ivp(rhs, (t_det, t_end), [s, phi, 0.0], method=method, rtol=rtol, atol=atol,
-                        events=stopped, dense_output=True)
+                        events=stopped, dense_output=dense_output)
         if sol.status == -1:
             raise AnalysisError(f"reference solve_ivp failed at t = {t_det} s: {sol.message}")
         t_stop = float(sol.t[-1])
         m = (t_samples > t_det) & (t_samples <= t_stop)
-        if np.any(m):
+        if dense_output and np.any(m):
             phi_samples[m] = sol.sol(t_samples[m])[1]
         if sol.status != 1:  # reached t_end while slipping
             break
