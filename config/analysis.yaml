@@ -36,8 +36,7 @@ min_events_likelihood: 10           # the likelihood runs on stick-slip records 
 binned_max_landscape_ratio: 0.5     # friction.binned.* is not resolved when the torque's scatter about the binned fit exceeds this times the weakening depth (2 ln 2 - 1) gamma omega0 (the landscape biases binned means)
 friction_bias_correction: bootstrap # bootstrap (parametric bootstrap of the bag's scene at the fit; needs the scene, log friction, an OU landscape) | none
 bootstrap_factor: 1.0               # bootstrap record length / data record length (>= 1)
-bootstrap_iterations: 1             # 1: records drawn about the fit; n: drawn again about the corrected values (n x bootstrap_records simulations)
-bootstrap_records: 5                # bootstrap records, at parameters drawn from the fit's inverse information; their spread is the corrected values' error (Student t, records - 1 dof)
+bootstrap_iterations: 1             # 1: bias evaluated at the fit; n: re-evaluated at the corrected values (n simulations)
 bootstrap_seed: null                # seed of the bias-correction run; null: derived from the bag's seed (recorded in results.json)
 welch_nperseg: 32768                # spectrum segment (grid points; 32.8 rad at 1 mrad): the lowest wavenumber is 2 pi / (welch_nperseg grid_step)
 spectrum_k_max: null                # largest wavenumber fitted; null = min(Nyquist/5, the estimator's bandwidth) (1/rad)

@@ -19,9 +19,8 @@ from shear_cell.analysis.bootstrap import (
     GridFit,
     bootstrap_seed,
     correct,
-    deviation,
+    correction_sd,
     fitted_scene,
-    record_seed,
 )
 from shear_cell.analysis.friction_fit import LikelihoodFit
 from shear_cell.errors import AnalysisError, ParameterError
@@ -37,26 +36,29 @@ def _fit(values: dict[str, float]) -> LikelihoodFit:
                          2e-4, 3e-3, 1000, 1.0, 0.0)
 
 
-def test_correction_subtracts_the_mean_estimator_error_of_the_records() -> None:
-    """An estimator with bias b: on records simulated at theta_j it returns theta_j (1 + b) (tau0: + 0.004),
-    whatever the theta_j. At theta_hat = theta (1 + b) the correction returns theta exactly; an unbiased
-    estimator is left alone."""
+def test_correction_removes_the_paired_bias() -> None:
+    """An estimator with bias b on encoder data and none on exact data: at theta_hat = theta (1 + b) the
+    bootstrap's encoder fit is theta_true* (1 + b). The log correction returns theta exactly, whatever the
+    bootstrap record's own statistical error (theta_true* != theta_hat); tau0 (additive) likewise."""
     b = {"gamma": 0.05, "omega0": -0.03, "D": -0.08, "a": 0.1}
     hat = {k: TRUE[k] * (1 + b.get(k, 0.0)) for k in CORRECTED}
     hat["tau0"] = TRUE["tau0"] + 0.004
-    draws = [{k: (hat[k] + d) if k == "tau0" else hat[k] * (1 + d) for k in CORRECTED} for d in (-0.02, 0.0, 0.03)]
-    fits = [{k: (x[k] + 0.004) if k == "tau0" else x[k] * (1 + b[k]) for k in CORRECTED} for x in draws]
-    devs = {k: np.array([deviation(k, f[k], x[k]) for f, x in zip(fits, draws, strict=True)]) for k in CORRECTED}
-    corr = correct(hat, devs)
+    noise = {"tau0": 0.003, "gamma": 0.97, "omega0": 1.02, "D": 1.1, "a": 0.8}    # the bootstrap record's luck
+    truth = {k: (hat[k] + noise[k]) if k == "tau0" else hat[k] * noise[k] for k in CORRECTED}
+    boot = {k: (truth[k] + 0.004) if k == "tau0" else truth[k] * (1 + b[k]) for k in CORRECTED}
+    corr, err = correct(hat, boot, truth, dict.fromkeys(CORRECTED, 1.0))
     for k in CORRECTED:
         assert corr[k] == pytest.approx(TRUE[k], rel=1e-12), k
-    same = correct(hat, dict.fromkeys(CORRECTED, np.zeros(3)))
+    assert err["tau0"] == 1.0 and err["gamma"] == pytest.approx(1 / 1.05)
+    # an unbiased estimator is left alone
+    same, _ = correct(hat, truth, truth, {})
     assert same == pytest.approx(hat)
 
 
 def test_correct_rejects_non_positive_values() -> None:
+    hat = dict(TRUE)
     with pytest.raises(AnalysisError, match="gamma"):
-        deviation("gamma", -0.1, 0.5)
+        correct(hat, {**hat, "gamma": -0.1}, hat, {})
 
 
 def test_seed_is_derived_reproducibly_and_never_the_data_seed() -> None:
@@ -86,103 +88,103 @@ def test_fitted_scene_replaces_only_the_fitted_parameters() -> None:
         fitted_scene(replace(scene, friction=replace(scene.friction, law="linear")), fit)
 
 
-def test_corrector_simulates_m_records_about_the_fit_and_takes_their_spread_as_the_error() -> None:
-    """Each bootstrap record is the scene at a parameter draw through the encoder model (same quantization and
-    rate, factor x the duration, its own seed); with a stand-in analysis that returns the draw with a known
-    bias and a known scatter, the correction and its error follow in closed form: mean and sd of the
-    estimator's errors, sqrt(factor + 1/m) on the sd, Student t with m - 1 degrees of freedom downstream."""
+def test_corrector_simulates_the_fitted_scene_and_fits_its_ground_truth() -> None:
+    """The bootstrap record is the fitted scene through the encoder model (same quantization and rate,
+    factor x the duration, its own seed); the analysis callback gets exactly those samples, and the
+    ground-truth fit of the same record recovers the fitted parameters (no encoder in between)."""
     scene = load_scene("recovery", ["integrator.dt=0.001"])
-    corr = BootstrapCorrector(scene, seed=11, factor=1.5, records=3, simulate=simulate_encoder)
-    seen: list[dict[str, np.ndarray]] = []
+    corr = BootstrapCorrector(scene, seed=11, factor=1.5, simulate=simulate_encoder)
+    seen = {}
     hat = {"tau0": 0.2, "gamma": 0.5, "omega0": 0.01, "D": 4e-4, "a": 2.0}
-    luck = iter((0.9, 1.0, 1.1))            # the records' own scatter of the gamma estimate
 
     def analyse(chunks):
         t, th, ph = (np.concatenate(c) for c in zip(*chunks, strict=True))
-        seen.append({"t": t, "phi": ph, "theta": th})
-        return GridFit(replace(_fit({**hat, "gamma": 0.55 * next(luck)}), angle_span=ph[-1] - ph[0]), np.empty(0),
+        seen.update(t=t, phi=ph, theta=th)
+        span = ph[-1] - ph[0]
+        return GridFit(replace(_fit({k: v * 1.1 for k, v in hat.items()}), angle_span=span), np.empty(0),
                        np.empty(0), 0.0)
 
     fit = replace(_fit(hat), step=2e-4, velocity_threshold=3.3e-3)
-    bc = corr(fit, 60.0, analyse)                     # no covariance: every record at the fit itself
-    assert len(seen) == 3 and bc.records == 3 and bc.dof == 2
-    for rec in seen:
-        t, phi = rec["t"], rec["phi"]
-        assert t[0] == 0.0 and t[-1] == pytest.approx(90.0, abs=1e-3)
-        assert np.median(np.diff(t)) == pytest.approx(1e-3)
-        ticks = phi / scene.encoder.resolution
-        assert np.allclose(ticks, np.round(ticks), atol=1e-6)              # quantized angles
-    assert not np.array_equal(seen[0]["phi"], seen[1]["phi"])               # each record its own seed
-    assert record_seed(11, 0) == 11 and len({record_seed(11, j) for j in range(3)}) == 3
-    assert bc.duration == 90.0 and bc.seed == 11 and bc.factor == 1.5
-    e = np.log(0.55 * np.array([0.9, 1.0, 1.1]) / 0.5)
-    assert bc.bias["gamma"] == pytest.approx(e.mean())
-    assert bc.corrected["gamma"] == pytest.approx(0.5 * np.exp(-e.mean()))
-    assert bc.errors["gamma"] == pytest.approx(e.std(ddof=1) * np.sqrt(1.5 + 1 / 3) * bc.corrected["gamma"])
-    assert bc.corrected["D"] == pytest.approx(4e-4) and bc.errors["D"] == pytest.approx(0.0, abs=1e-18)
+    bc = corr(fit, 200.0, analyse)
+    t, phi = seen["t"], seen["phi"]
+    assert t[0] == 0.0 and t[-1] == pytest.approx(300.0, abs=1e-3)
+    assert np.median(np.diff(t)) == pytest.approx(1e-3)
+    ticks = phi / scene.encoder.resolution
+    assert np.allclose(ticks, np.round(ticks), atol=1e-6)                  # quantized angles
+    assert seen["theta"][-1] == pytest.approx(scene.drive.omega * 300.0, abs=2 * scene.encoder.resolution)
+    assert bc.duration == 300.0 and bc.seed == 11 and bc.factor == 1.5
+    # 300 s = 1.5 rad of exact data: the friction law within a few standard errors (gamma ~3 %)
+    assert bc.bootstrap_truth["gamma"] == pytest.approx(0.5, rel=0.12)
+    assert bc.bootstrap_truth["omega0"] == pytest.approx(0.01, rel=0.12)
+    span = seen["phi"][-1] - seen["phi"][0]      # tau0: the landscape's path average, sd sqrt(2 D / (a^2 L))
+    assert abs(bc.bootstrap_truth["tau0"] - 0.2) < 3 * np.sqrt(2 * 4e-4 / (4.0 * span))
+    assert bc.bias["gamma"] == pytest.approx(0.55 / bc.bootstrap_truth["gamma"] - 1)
+    assert bc.corrected["gamma"] == pytest.approx(0.5 * bc.bootstrap_truth["gamma"] / 0.55)
+    # no grid data from the (stand-in) analysis: the correction's own error is unknown, and so is the total
+    assert all(np.isnan(v) for v in bc.correction_sd.values()) and np.isnan(bc.errors["gamma"])
     with pytest.raises(ParameterError, match="bootstrap_factor"):
         BootstrapCorrector(scene, 1, factor=0.5, simulate=simulate_encoder)
-    with pytest.raises(ParameterError, match="bootstrap_records"):
-        BootstrapCorrector(scene, 1, records=1, simulate=simulate_encoder)
-
-
-def test_parameter_draws_follow_the_covariance_and_stay_inside_the_ranges() -> None:
-    """The records' parameters: drawn from N(fit, C) in the fit coordinates (tau0, gamma, ln omega0, ln a,
-    ln D), reproducibly from the bootstrap seed; a draw outside the record's ranges is drawn again."""
-    from shear_cell.analysis.friction_fit import COVARIANCE_COORDINATES
-
-    tau, v = _record()
-    ranges = FitRanges.of_record(tau, v, step=2e-3, angle_span=40.0)
-    sd = np.array([0.004, 0.02, 0.05, 0.1, 0.03])
-    corr = np.eye(5)
-    corr[3, 4] = corr[4, 3] = 0.8                       # ln a and ln D move together
-    cov = corr * np.outer(sd, sd)
-    c = BootstrapCorrector(load_scene("recovery"), 5, records=4000, simulate=simulate_encoder)
-    draws = c.draw(TRUE, cov, ranges)
-    assert draws == c.draw(TRUE, cov, ranges)
-    x = np.array([[d[k] if k in ("tau0", "gamma") else np.log(d[k]) for k in COVARIANCE_COORDINATES]
-                  for d in draws])
-    x0 = np.array([TRUE[k] if k in ("tau0", "gamma") else np.log(TRUE[k]) for k in COVARIANCE_COORDINATES])
-    assert np.allclose(x.mean(axis=0), x0, atol=4 * sd / np.sqrt(4000))
-    assert np.allclose(x.std(axis=0), sd, rtol=0.05)
-    assert np.corrcoef(x[:, 3], x[:, 4])[0, 1] == pytest.approx(0.8, abs=0.03)
-    # a covariance reaching far outside the ranges (a below 2 / 40 rad^-1): every draw still inside
-    wide = np.diag([1e-6, 1e-6, 1e-6, 16.0, 1e-6])
-    assert all(not ranges.violations(d) for d in c.draw(TRUE, wide, ranges)[:200])
-    assert all(d == TRUE for d in c.draw(TRUE, None, ranges)[:3])
 
 
 def test_correction_refuses_a_degenerate_bootstrap_fit() -> None:
     """A bootstrap fit on the a -> 0 ridge (tau0 traded against the landscape's level) is not a bias:
     refused with the parameter named, rather than applied."""
+    hat = dict(TRUE)
     with pytest.raises(AnalysisError, match="a bias factor"):
-        deviation("a", 1e-6, 2.0)
+        correct(hat, {**hat, "a": 1e-6}, hat, {})
     with pytest.raises(AnalysisError, match="tau0 bias"):
-        deviation("tau0", 1.1, 0.2)
-    assert deviation("a", 2.4, 2.0) == pytest.approx(np.log(1.2))          # a 20 % bias is a bias
+        correct(hat, {**hat, "tau0": 1.1}, hat, {})
+    ok, _ = correct(hat, {**hat, "a": 2.4}, hat, {})          # a 20 % bias is a bias
+    assert ok["a"] == pytest.approx(2.0 * 2.0 / 2.4)
 
 
 def test_iterated_correction_re_evaluates_the_bias_at_the_corrected_values() -> None:
-    """iterations = 2: the second set of records is drawn about the first corrected values. With a bias that
-    depends on gamma (factor 1 + (gamma - 0.4)), the fixed point arithmetic is known: 0.5 -> 0.5/1.1 ->
-    0.5/(1 + 0.5/1.1 - 0.4)."""
+    """iterations = 2: the second bias is evaluated at the first corrected values. With a bias that depends on
+    gamma (factor 1 + (gamma - 0.4)), the fixed point arithmetic is known: 0.5 -> 0.5/1.1 -> 0.5/(1 + 0.5/1.1 - 0.4)."""
     scene = load_scene("recovery")
     hat = {"tau0": 0.2, "gamma": 0.5, "omega0": 0.01, "D": 4e-4, "a": 2.0}
-    corr = BootstrapCorrector(scene, seed=3, iterations=2, records=2, simulate=simulate_encoder)
+    corr = BootstrapCorrector(scene, seed=3, iterations=2, simulate=simulate_encoder)
     simulated = []
 
-    def record_fit(values, seed, duration, analyse):        # stands in for simulate + the fit
+    def paired(values, fit_, duration, analyse):        # stands in for simulate + the two fits
         simulated.append(dict(values))
-        return {**values, "gamma": values["gamma"] * (1 + values["gamma"] - 0.4)}
+        return ({**values, "gamma": values["gamma"] * (1 + values["gamma"] - 0.4)}, dict(values),
+                dict.fromkeys(values, 0.01))
 
-    corr.record_fit = record_fit
+    corr.paired_fits = paired
     bc = corr(_fit(hat), 100.0, analyse=None)
-    assert len(simulated) == 4 and simulated[0] == hat
-    assert simulated[2]["gamma"] == pytest.approx(0.5 / 1.1)
+    assert len(simulated) == 2 and simulated[0] == hat
+    assert simulated[1]["gamma"] == pytest.approx(0.5 / 1.1)
     assert bc.corrected["gamma"] == pytest.approx(0.5 / (1 + 0.5 / 1.1 - 0.4))
     assert bc.corrected["D"] == pytest.approx(4e-4)
+    # the errors: the data fit's (1 % here) rescaled, and the correction's own (1 % of the log) in quadrature
+    c = bc.corrected["gamma"]
+    assert bc.errors["gamma"] == pytest.approx(np.hypot(0.005 * c / 0.5, 0.01 * c))
+    assert bc.errors["tau0"] == pytest.approx(np.hypot(0.002, 0.01))
     with pytest.raises(ParameterError, match="bootstrap_iterations"):
         BootstrapCorrector(scene, 1, iterations=0, simulate=simulate_encoder)
+
+
+def test_correction_error_vanishes_for_identical_fits_and_grows_with_the_estimator_noise() -> None:
+    """The paired difference of two fits of the same record: near zero when the two see (almost) the same data;
+    with extra estimator noise on one of them, a clearly positive spread (the correction's own error)."""
+    from shear_cell.analysis.calibration import ou_series
+    from shear_cell.analysis.friction_fit import fit_friction_likelihood, log_friction
+
+    rng = np.random.default_rng(5)
+    n, h = 20_000, 2e-3
+    cycle = np.concatenate([np.sin(np.linspace(0, np.pi, 40)) * 0.035, np.zeros(5)])
+    v = np.resize(cycle, n)
+    tau = log_friction(v, 0.2, 0.5, 0.01) + ou_series(n, h, 2.0, 2e-4, rng)
+    noisy = tau + 5e-4 * rng.standard_normal(n)
+    kw = {"step": h, "inertia": 0.0, "velocity_threshold": 1e-3, "errors": False}
+    exact = GridFit(fit_friction_likelihood(tau, v, noise=False, **kw), tau, v, 0.0)
+    tiny = tau + 1e-5 * rng.standard_normal(n)     # (a noise of exactly 0 is the noise fit's bound)
+    same = correction_sd(GridFit(fit_friction_likelihood(tiny, v, **kw), tiny, v, 0.0), exact, inertia=0.0)
+    other = correction_sd(GridFit(fit_friction_likelihood(noisy, v, **kw), noisy, v, 0.0), exact, inertia=0.0)
+    for k in CORRECTED:
+        assert other[k] > 0 and np.isfinite(other[k]), k
+        assert same[k] < 0.2 * other[k], (k, same[k], other[k])
 
 
 def _record(n: int = 20_000, h: float = 2e-3) -> tuple[np.ndarray, np.ndarray]:

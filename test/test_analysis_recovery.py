@@ -15,9 +15,9 @@ resolution as in the experiment.
   Measured (bench/recovery.py, 8000 s = 40 rad, seeds 1-3): ground truth
   gamma +1 %, omega0 +1 %; from the bag without correction gamma +5 %,
   D -8 % (the Savitzky-Golay smoothing in time, not modelled by the
-  likelihood); the parametric bootstrap correction (the default) removes
-  that bias (its coverage over seeds: bench/bench_calibration.py), and a
-  is within its statistical error sqrt(2/(a L)) (16 % at L = 40 rad). The CI bag ``rough`` is 1500 s
+  likelihood); with the paired bootstrap correction (the default) gamma
+  +2.4 +- 3.6 %, D -1.5 %, omega0 +0.5 %, and a within its statistical
+  error sqrt(2/(a L)) (16 % at L = 40 rad). The CI bag ``rough`` is 1500 s
   (about 7 rad); ``short_corr`` (a = 20, 4000 s = 400 correlation angles)
   resolves a to ~7 %.
 * Landscape (D, a) from the spectrum of tau_s = tau - tau_d(v), ``sliding``
@@ -49,18 +49,6 @@ FAST = ["integrator.dt=0.001"]
 ROUGH_DURATION = 1500.0      # s: about 7 rad of plate travel, ~700 slips
 A_SHORT = 20.0               # 1/rad: phi_c = 0.05 rad, ~5 slips per correlation angle
 SHORT_CORR_DURATION = 4000.0  # s: about 20 rad = 400 correlation angles (a: sd sqrt(2/(a L)) ~ 7 %)
-#: 3 bootstrap records instead of the default 5 (CI time; the default's coverage is bench_calibration's)
-QUICK_BOOTSTRAP = AnalysisOptions(bootstrap_records=3)
-
-
-def _wide(flat: dict, key: str, bc) -> float:
-    """Half-width of the 99.9 % interval of ``key``: Student t of the error's degrees of freedom (the bootstrap
-    records' m - 1 for the corrected parameters, the blocks' K - 1 else) times its reported error."""
-    from scipy import stats
-
-    dof = bc.dof if bc is not None and flat[f"validity.{key}"].get("err_method") == "parametric_bootstrap" else \
-        max(int(flat["record.blocks"]) - 1, 1)
-    return float(stats.t.ppf(0.9995, dof)) * flat[f"{key}_err"]
 
 
 @pytest.fixture(scope="module")
@@ -83,7 +71,7 @@ def bags(tmp_path_factory):
 @pytest.fixture(scope="module")
 def rough(bags):
     """The ``rough`` bag analysed with the defaults (bootstrap correction on), once for the module."""
-    return analyze_bag(bags["rough"], options=QUICK_BOOTSTRAP)
+    return analyze_bag(bags["rough"])
 
 
 def test_friction_law_from_data_without_landscape(bags) -> None:
@@ -162,31 +150,27 @@ def test_friction_law_and_landscape_from_data_with_landscape(rough) -> None:
     for k, true in truth.items():
         v = flat[f"validity.{k}"]
         if v["resolved"]:
-            assert abs(flat[k] - true) < _wide(flat, k, res.bias_correction), (k, flat[k], flat[f"{k}_err"])
+            assert abs(flat[k] - true) < 4 * flat[f"{k}_err"], (k, flat[k], flat[f"{k}_err"])
         else:
             assert v["code"] == "short_record" and math.isnan(flat[k]), (k, v)
 
 
 def test_bootstrap_removes_the_estimator_bias(bags, rough) -> None:
-    """Without the correction the time smoothing of the estimator biases D low (~ -9 %, bench); the parametric
-    bootstrap (records simulated about the fit, analysed as the bag was) finds that bias and removes it.
-    Independent check: the scene's D, which the correction never sees. Every tolerance is the statistic's own
-    reported error (no number tuned to one realization)."""
+    """Without the correction the time smoothing of the estimator biases D low (~ -9 %, bench); the paired
+    bootstrap (encoder fit vs ground-truth fit of one record simulated at the fit) finds that bias and
+    removes it. Independent check: the scene's D, which the correction never sees. Every tolerance is the
+    statistic's own reported error (no number tuned to one realization)."""
     flat = rough.to_flat()
     bc = rough.bias_correction
     raw, corrected = bc.fitted["D"], rough.likelihood.D
-    # the records' mean estimator error of ln D is negative by more than 2 of its own standard errors
-    assert bc.records == 3 and flat["friction.likelihood.bootstrap.records"] == 3
-    assert bc.bias["D"] < -2 * bc.spread["D"] / math.sqrt(bc.records)
-    assert flat["friction.likelihood.bootstrap.bias.D"] == bc.bias["D"]
-    # the corrected D covers the truth within 3 of its reported errors (the records' spread) ...
+    # the bootstrap's own fits of one record: its encoder fit is biased low against its ground-truth fit, by
+    # more than 2 of the paired difference's own standard deviations (of ln D)
+    assert math.log(bc.bootstrap["D"] / bc.bootstrap_truth["D"]) < -2 * bc.correction_sd["D"]
+    # the corrected D covers the truth within 3 of its reported errors (data fit and correction combined) ...
     err = rough.likelihood.errors["D"]
     assert abs(corrected - D) < 3 * err, (corrected, err)
-    assert flat["stochastic_torque.likelihood.D_err"] == err or not flat["validity.stochastic_torque.likelihood.D"][
-        "resolved"]
     assert flat["friction.likelihood.bootstrap.seed"] not in (None, flat["scene.seed"])
     off = analyze_bag(bags["rough"], options=AnalysisOptions(friction_bias_correction="none"))
-    assert off.to_flat()["friction.likelihood.bootstrap.records"] == 0
     assert off.to_flat()["friction.likelihood.bias_correction"] == "none"
     assert raw == off.likelihood.D
     # without the simulator (the analysis does not import it) the same fit comes out uncorrected, and says so
@@ -200,8 +184,7 @@ def test_all_five_parameters_on_a_record_of_many_correlation_angles(bags) -> Non
     """phi_c = 0.05 rad and 20 rad of travel: a is resolved (sd ~7 %) and every parameter is within
     the issue's bounds except gamma, whose seed-to-seed spread at this length (~3 %) needs the bench's
     8000 s records for the 5 % bound."""
-    res = analyze_bag(bags["short_corr"], options=QUICK_BOOTSTRAP)
-    flat = res.to_flat()
+    flat = analyze_bag(bags["short_corr"]).to_flat()
     L = flat["friction.likelihood.angle_span"]
     assert A_SHORT * L > 300
     assert flat["friction.tau0"] == pytest.approx(TAU0, rel=0.05)
@@ -209,13 +192,13 @@ def test_all_five_parameters_on_a_record_of_many_correlation_angles(bags) -> Non
     assert flat["friction.omega0"] == pytest.approx(OMEGA0, rel=0.15)
     assert flat["stochastic_torque.likelihood.D"] == pytest.approx(D, rel=0.15)
     assert flat["stochastic_torque.likelihood.a"] == pytest.approx(A_SHORT, rel=0.15)
-    # resolved, with errors (the bootstrap records' spread) that cover the truth (4 sigma: five parameters, one
-    # seed; the coverage over seeds is bench/bench_calibration.py's)
+    # resolved, with block-sandwich errors that cover the truth (4 sigma: five parameters, one seed; the
+    # coverage over seeds is bench/bench_calibration.py's)
     truth = {"friction.tau0": TAU0, "friction.gamma": GAMMA, "friction.omega0": OMEGA0,
              "stochastic_torque.likelihood.D": D, "stochastic_torque.likelihood.a": A_SHORT}
     for k, true in truth.items():
         assert flat[f"validity.{k}"]["resolved"], (k, flat[f"validity.{k}"])
-        assert abs(flat[k] - true) < _wide(flat, k, res.bias_correction), (k, flat[k], flat[f"{k}_err"])
+        assert abs(flat[k] - true) < 4 * flat[f"{k}_err"], (k, flat[k], flat[f"{k}_err"])
 
 
 def test_landscape_d_and_a_from_spectrum(bags) -> None:

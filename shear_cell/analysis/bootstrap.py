@@ -1,4 +1,4 @@
-"""Parametric-bootstrap bias correction and error of the friction/landscape likelihood fit.
+"""Parametric-bootstrap bias correction of the friction/landscape likelihood fit.
 
 The likelihood of :func:`shear_cell.analysis.friction_fit.fit_friction_likelihood`
 is consistent for the true torque and velocity on the angle grid, but the
@@ -6,30 +6,28 @@ analysis feeds it the torque estimator's output: angles quantized by the
 encoder and smoothed in *time* by the Savitzky-Golay window, so tau and v
 at a grid point are averages over an angle that varies with the velocity.
 That error is not modelled, and it biases the fit (measured sizes:
-bench/README.md, ``recovery.py``); the likelihood on exact data has a small
-bias of its own (it conditions on a velocity the landscape drives).
+bench/README.md, ``recovery.py``).
 
-The correction is a parametric bootstrap of the whole estimator (Efron &
-Tibshirani, *An Introduction to the Bootstrap*, ch. 10): simulate the
-apparatus described by the bag's scene ``records`` times (m), record j with
-parameters theta_j drawn from N(theta_hat, C) -- C the fit's inverse
-observed information, so that the records' parameters scatter as the
-estimate does -- through the same encoder model, estimator and likelihood,
-and take the estimator's error on each, e_j = theta_enc,j - theta_j (tau0;
-the log ratio for gamma, omega0, D and a, which are > 0):
+The correction is a parametric bootstrap (Efron & Tibshirani, *An
+Introduction to the Bootstrap*, ch. 10) with a paired control: simulate the
+apparatus described by the bag's scene with the *fitted* parameters
+theta_hat, and fit the bootstrap record twice on the same grid -- from its
+encoder angles through the same estimator and likelihood (theta_enc), and
+from its ground-truth torque and velocity (theta_true). Both fits see the
+same landscape realization, so their difference is the estimator's bias at
+theta_hat with the landscape's statistical error cancelled (the plain
+bootstrap difference theta_enc - theta_hat carries it in full). Subtracting it:
 
-    theta_corrected = theta_hat - mean_j e_j                     (tau0)
-    theta_corrected = theta_hat exp(-mean_j e_j)                 (gamma, omega0, D, a)
-    err             = sd_j(e_j) sqrt(factor + 1/m)               (times theta_corrected for the logs)
+    theta_corrected = theta_hat - (theta_enc - theta_true)          (tau0)
+    theta_corrected = theta_hat * theta_true / theta_enc           (gamma, omega0, D, a: > 0, corrected in log)
 
-The spread of the e_j is the estimator's own scatter on records of the
-data's length, and, because the theta_j scatter as theta_hat does, it also
-holds the part of the correction that follows theta_hat (the bias of gamma
-depends on the landscape's fitted a and D, which a record of tens of
-correlation angles determines to ~10 %). The block sandwich of one record
-misses both (measured on ``recovery``: bench/README.md, calibration); the
-records' spread is an estimate with m - 1 degrees of freedom, so the
-intervals use Student t with m - 1.
+What is not corrected is the likelihood's own bias on exact data. The
+correction has its own statistical error (one bootstrap record): the two
+fits' block influences on the same plate-angle blocks
+(:func:`~shear_cell.analysis.friction_fit.block_influence`, blocks of
+``BLOCK_CORRELATION_ANGLES`` / a) give the covariance of their difference,
+which is added to the data fit's errors (rescaled with the corrected value)
+in :meth:`BiasCorrection.combine`.
 
 Before anything is simulated, the values to simulate are checked against
 physical ranges derived from the record they were fitted to
@@ -37,8 +35,7 @@ physical ranges derived from the record they were fitted to
 the fastest slip, a correlation angle shorter than the grid step or longer
 than the record, a landscape stronger than the whole torque's scatter) is
 refused with :class:`CorrectionRefusedError` naming the parameters, instead of
-simulating a scene nobody measured (which may not even finish). A draw
-outside those ranges is drawn again.
+simulating a scene nobody measured (which may not even finish).
 
 The simulation is passed in (``simulate``, e.g.
 ``shear_cell.offline.simulate_encoder``), so the analysis does not import
@@ -53,20 +50,45 @@ from __future__ import annotations
 
 import math
 from collections.abc import Callable, Iterable, Iterator
-from dataclasses import dataclass, replace
+from dataclasses import dataclass, field, replace
 from typing import Any, Protocol
 
 import numpy as np
 
-from shear_cell.analysis.friction_fit import COVARIANCE_COORDINATES, LikelihoodFit
+from shear_cell.analysis.friction_fit import LikelihoodFit, block_influence, fit_friction_likelihood
 from shear_cell.errors import AnalysisError, ParameterError
+from shear_cell.estimator.resample import StreamingAngleResampler
 from shear_cell.scenes import validate_scene
 from shear_cell.scenes.spec import Scene
 
 __all__ = ["CORRECTED", "DEPTH_FACTOR", "MAX_BIAS_FACTOR", "MAX_LANDSCAPE_TO_TORQUE_STD", "MAX_TAU0_BIAS",
            "MIN_FIT_CORRELATION_ANGLES", "Analyse", "BiasCorrection", "BootstrapCorrector", "CorrectionOptions",
-           "CorrectionRefusedError", "FitRanges", "GridFit", "Simulate", "bootstrap_seed", "correct", "corrector_for",
-           "deviation", "fitted_scene", "record_seed"]
+           "CorrectionRefusedError", "FitRanges", "GridFit", "Simulate", "bootstrap_seed", "correct", "correction_sd",
+           "corrector_for", "fitted_scene"]
+
+
+class _Truth(Protocol):
+    """What the bootstrap reads of a ground-truth chunk (``shear_cell.plate.simulator.GroundTruth``)."""
+
+    @property
+    def t(self) -> np.ndarray: ...
+    @property
+    def phi(self) -> np.ndarray: ...
+    @property
+    def v(self) -> np.ndarray: ...
+    @property
+    def tau(self) -> np.ndarray: ...
+
+
+class _Samples(Protocol):
+    """What the bootstrap reads of an encoder chunk (``shear_cell.encoder.model.EncoderSamples``)."""
+
+    @property
+    def t(self) -> np.ndarray: ...
+    @property
+    def theta_d(self) -> np.ndarray: ...
+    @property
+    def phi(self) -> np.ndarray: ...
 
 
 class CorrectionOptions(Protocol):
@@ -80,8 +102,6 @@ class CorrectionOptions(Protocol):
     def bootstrap_factor(self) -> float: ...
     @property
     def bootstrap_iterations(self) -> int: ...
-    @property
-    def bootstrap_records(self) -> int: ...
 
 
 #: ``simulate(scene, seed, duration)`` -> chunks (ground truth, encoder samples), e.g.
@@ -95,10 +115,9 @@ CORRECTED: dict[str, bool] = {"tau0": False, "gamma": True, "omega0": True, "D":
 #: estimator's real biases are ~10 %; a on a short record scatters by tens of %).
 MAX_BIAS_FACTOR = 3.0
 MAX_TAU0_BIAS = 0.5
-#: draws of a record's parameters: at most this many tries per record for one inside the record's ranges
-MAX_DRAW_TRIES = 100
-#: mixed into the bootstrap seed for the stream of the records' parameter draws
-_DRAW_STREAM = 0xD4A75
+#: the correction's error: blocks of this many correlation angles 1/a of the bootstrap record, at most MAX_BLOCKS
+BLOCK_CORRELATION_ANGLES = 5.0
+MAX_BLOCKS = 100
 #: a likelihood fit whose correlation angle 1/a exceeds the grid's span / this has run to the a -> 0 ridge
 #: (tau0 trades against the landscape's level)
 MIN_FIT_CORRELATION_ANGLES = 2.0
@@ -228,74 +247,63 @@ Analyse = Callable[[Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]], GridFi
 
 @dataclass(frozen=True)
 class BiasCorrection:
-    """One parametric-bootstrap correction.
+    """One bootstrap correction.
 
     Attributes
     ----------
     fitted : dict
         theta_hat: the likelihood fit of the data (tau0 N m, gamma N m s/rad,
         omega0 rad/s, D N^2 m^2/rad, a 1/rad).
-    draws : tuple of dict
-        theta_j: the parameters each bootstrap record was simulated with.
-    fits : tuple of dict
-        theta_enc,j: the same likelihood fit of each record, from its encoder angles.
+    bootstrap : dict
+        theta_enc: the same fit of the bootstrap record (simulated at
+        theta_hat) from its encoder angles.
+    bootstrap_truth : dict
+        theta_true: the fit of the same bootstrap record from its true
+        torque and velocity on the same grid.
     corrected : dict
         The bias-corrected values.
     errors : dict
-        Standard errors of the corrected values (:meth:`combine`).
+        Standard errors of the corrected values (the data fit's and the correction's, :meth:`combine`).
+    correction_sd : dict
+        Standard deviation of the paired difference theta_enc vs theta_true
+        (tau0: N m; the others: of its log).
     factor : float
         Bootstrap record length / data record length.
     duration : float
-        Simulated time of each bootstrap record (s).
+        Simulated bootstrap time (s).
     seed : int
-        Seed of the bootstrap (each record's seed is :func:`record_seed` of it; the draws' stream too).
+        Seed of the bootstrap run (landscape and encoder jitter).
     """
 
     fitted: dict[str, float]
-    draws: tuple[dict[str, float], ...]
-    fits: tuple[dict[str, float], ...]
+    bootstrap: dict[str, float]
+    bootstrap_truth: dict[str, float]
     corrected: dict[str, float]
     errors: dict[str, float]
     factor: float
     duration: float
     seed: int
+    correction_sd: dict[str, float] = field(default_factory=dict)
 
-    @property
-    def records(self) -> int:
-        """Number of bootstrap records m."""
-        return len(self.fits)
-
-    @property
-    def dof(self) -> int:
-        """Degrees of freedom of the errors: m - 1."""
-        return self.records - 1
-
-    @property
-    def deviations(self) -> dict[str, np.ndarray]:
-        """The estimator's error on each record, e_j (:func:`deviation`)."""
-        return {k: np.array([deviation(k, f[k], d[k]) for f, d in zip(self.fits, self.draws, strict=True)])
-                for k in CORRECTED}
+    def combine(self, errors: dict[str, float]) -> dict[str, float]:
+        """Errors of the corrected values from the data fit's ``errors``: rescaled with the correction and
+        added in quadrature to the correction's own error."""
+        out = dict(errors)
+        for k, log in CORRECTED.items():
+            e = float(errors.get(k, math.nan))
+            sd = float(self.correction_sd.get(k, 0.0))
+            if log:
+                c = self.corrected[k]
+                out[k] = math.hypot(e * c / self.fitted[k], c * sd)
+            else:
+                out[k] = math.hypot(e, sd)
+        return out
 
     @property
     def bias(self) -> dict[str, float]:
-        """Mean of the e_j: tau0 in N m, the others of the log of the parameter."""
-        return {k: float(np.mean(v)) for k, v in self.deviations.items()}
-
-    @property
-    def spread(self) -> dict[str, float]:
-        """Standard deviation of the e_j (ddof 1; NaN for one record)."""
-        return {k: float(np.std(v, ddof=1)) if v.size > 1 else math.nan for k, v in self.deviations.items()}
-
-    def combine(self, errors: dict[str, float]) -> dict[str, float]:
-        """``errors`` with those of the corrected parameters replaced by the records' spread:
-        sd_j(e_j) sqrt(factor + 1/m) (the data estimate's scatter plus the mean bias's), times the corrected
-        value for the parameters corrected in log."""
-        out = dict(errors)
-        m = self.records
-        for k, log in CORRECTED.items():
-            e = self.spread[k] * math.sqrt(self.factor + 1.0 / m)
-            out[k] = e * self.corrected[k] if log else e
-        return out
+        """The estimator's bias: theta_enc / theta_true - 1 (positive parameters), theta_enc - theta_true (tau0)."""
+        b, t = self.bootstrap, self.bootstrap_truth
+        return {k: (b[k] - t[k]) if not log else b[k] / t[k] - 1.0 for k, log in CORRECTED.items()}
 
 
 def bootstrap_seed(data_seed: int | None, requested: int | None = None) -> int:
@@ -326,7 +334,7 @@ def corrector_for(scene: Scene | None, data_seed: int | None, options: Correctio
     if options.friction_bias_correction != "bootstrap" or scene is None or simulate is None:
         return None
     return BootstrapCorrector(scene, bootstrap_seed(data_seed, options.bootstrap_seed), options.bootstrap_factor,
-                              options.bootstrap_iterations, options.bootstrap_records, simulate=simulate)
+                              options.bootstrap_iterations, simulate=simulate)
 
 
 def fitted_scene(scene: Scene, values: dict[str, float]) -> Scene:
@@ -356,64 +364,35 @@ def fitted_scene(scene: Scene, values: dict[str, float]) -> Scene:
     return out
 
 
-def deviation(key: str, fitted: float, simulated: float) -> float:
-    """The estimator's error on one record: fitted - simulated (tau0, N m), ln(fitted / simulated) (the others).
-
-    Raises
-    ------
-    AnalysisError
-        A non-positive value of a parameter corrected in log, or an error so large that the record's fit is
-        degenerate (a factor beyond MAX_BIAS_FACTOR, a tau0 shift beyond MAX_TAU0_BIAS x tau0): the a -> 0
-        ridge, not a bias.
-    """
-    if not CORRECTED[key]:
-        e = float(fitted) - float(simulated)
-        if not abs(e) <= MAX_TAU0_BIAS * abs(float(simulated)):
-            raise AnalysisError(f"bootstrap: {key} bias {e:.4g} (fit {fitted:.4g} of a record simulated at "
-                                f"{simulated:.4g}) beyond {MAX_TAU0_BIAS:.0%}: a degenerate bootstrap fit, not a bias")
-        return e
-    if not (fitted > 0 and simulated > 0):
-        raise AnalysisError(f"bootstrap: {key} fitted {fitted:.4g} on a record simulated at {simulated:.4g}: "
-                            "not both > 0")
-    r = float(fitted) / float(simulated)
-    if not 1 / MAX_BIAS_FACTOR <= r <= MAX_BIAS_FACTOR:
-        raise AnalysisError(f"bootstrap: {key} bias factor {r:.4g} (fit {fitted:.4g} of a record simulated at "
-                            f"{simulated:.4g}) outside [1/{MAX_BIAS_FACTOR}, {MAX_BIAS_FACTOR}]: a degenerate "
-                            "bootstrap fit, not a bias")
-    return math.log(r)
-
-
-def correct(fitted: dict[str, float], deviations: dict[str, np.ndarray]) -> dict[str, float]:
-    """Subtract the mean estimator error of the records from ``fitted`` (tau0 linearly, the others in log)."""
-    out = {}
+def correct(fitted: dict[str, float], boot: dict[str, float], truth: dict[str, float],
+            errors: dict[str, float]) -> tuple[dict[str, float], dict[str, float]]:
+    """Subtract the paired bias ``boot - truth`` from ``fitted``; returns (corrected values, the data fit's
+    standard errors rescaled with them; :meth:`BiasCorrection.combine` adds the correction's own error)."""
+    out, err = {}, {}
     for k, log in CORRECTED.items():
-        b = float(np.mean(deviations[k]))
-        out[k] = float(fitted[k]) * math.exp(-b) if log else float(fitted[k]) - b
-    return out
-
-
-def record_seed(seed: int, j: int) -> int:
-    """Seed of bootstrap record ``j`` (a SeedSequence child of the bootstrap seed; record 0 uses it as is)."""
-    if j == 0:
-        return int(seed)
-    return int(np.random.SeedSequence([int(seed), j]).generate_state(1, dtype=np.uint32)[0])
-
-
-#: the likelihood's fit coordinates of :data:`COVARIANCE_COORDINATES` that are logs (tau0 and gamma are linear)
-_LOG_COORDINATES = frozenset({"omega0", "a", "D"})
-
-
-def _coordinates(values: dict[str, float]) -> np.ndarray:
-    return np.array([math.log(values[k]) if k in _LOG_COORDINATES else values[k] for k in COVARIANCE_COORDINATES])
-
-
-def _values(x: np.ndarray) -> dict[str, float]:
-    return {k: math.exp(float(x[i])) if k in _LOG_COORDINATES else float(x[i])
-            for i, k in enumerate(COVARIANCE_COORDINATES)}
+        th, tb, tt = float(fitted[k]), float(boot[k]), float(truth[k])
+        if log:
+            if not (th > 0 and tb > 0 and tt > 0):
+                raise AnalysisError(f"bootstrap: {k} fitted {th:.4g}, bootstrap {tb:.4g} (encoder) and "
+                                    f"{tt:.4g} (truth): not all > 0")
+            if not 1 / MAX_BIAS_FACTOR <= tb / tt <= MAX_BIAS_FACTOR:
+                raise AnalysisError(f"bootstrap: {k} bias factor {tb / tt:.4g} (encoder {tb:.4g} / truth "
+                                    f"{tt:.4g}) outside [1/{MAX_BIAS_FACTOR}, {MAX_BIAS_FACTOR}]: a degenerate "
+                                    "bootstrap fit, not a bias")
+            out[k] = th * tt / tb
+            err[k] = float(errors.get(k, math.nan)) * out[k] / th
+        else:
+            if not abs(tb - tt) <= MAX_TAU0_BIAS * abs(th):
+                raise AnalysisError(f"bootstrap: {k} bias {tb - tt:.4g} (encoder {tb:.4g} - truth {tt:.4g}) "
+                                    f"beyond {MAX_TAU0_BIAS:.0%} of the fit {th:.4g}: a degenerate "
+                                    "bootstrap fit, not a bias")
+            out[k] = th - (tb - tt)
+            err[k] = float(errors.get(k, math.nan))
+    return out, err
 
 
 class BootstrapCorrector:
-    """Callable used by the pipeline: ``corrector(fit, duration, analyse, ranges, covariance) -> BiasCorrection``.
+    """Callable used by the pipeline: ``corrector(fit, duration, analyse) -> BiasCorrection``.
 
     Parameters
     ----------
@@ -424,105 +403,123 @@ class BootstrapCorrector:
     factor : float
         Bootstrap record length / data record length, >= 1.
     iterations : int
-        1: the records are drawn about the fitted values. n > 1: drawn again about the previous corrected
-        values (same seeds), for a bias that depends on the parameters; each iteration is m more simulations.
-    records : int
-        Bootstrap records m >= 2 (the errors have m - 1 degrees of freedom).
+        1: the bias is evaluated at the fitted values. n > 1: evaluated again
+        at the previous corrected values (same seed each time), for a bias
+        that depends on the parameters; each iteration is one more simulation.
     simulate : callable
-        ``simulate(scene, seed, duration)`` -> iterable of (ground truth, encoder samples) chunks, e.g.
-        ``shear_cell.offline.simulate_encoder``.
+        ``simulate(scene, seed, duration)`` -> iterable of (ground truth,
+        encoder samples) chunks, e.g. ``shear_cell.offline.simulate_encoder``.
     """
 
-    def __init__(self, scene: Scene, seed: int, factor: float = 1.0, iterations: int = 1, records: int = 5, *,
+    def __init__(self, scene: Scene, seed: int, factor: float = 1.0, iterations: int = 1, *,
                  simulate: Simulate) -> None:
         if not (math.isfinite(factor) and factor >= 1.0):
             raise ParameterError("analysis.bootstrap_factor", factor, "a length ratio >= 1")
         if not (isinstance(iterations, int) and iterations >= 1):
             raise ParameterError("analysis.bootstrap_iterations", iterations, "an integer >= 1")
-        if not (isinstance(records, int) and records >= 2):
-            raise ParameterError("analysis.bootstrap_records", records, "an integer >= 2")
         self.scene = scene
         self.seed = int(seed)
         self.factor = float(factor)
         self.iterations = iterations
-        self.records = records
         self.simulate = simulate
 
-    def draw(self, center: dict[str, float], covariance: np.ndarray | None,
-             ranges: FitRanges | None) -> list[dict[str, float]]:
-        """m parameter sets drawn from N(center, covariance) in the coordinates of
-        :data:`~shear_cell.analysis.friction_fit.COVARIANCE_COORDINATES` (a draw outside ``ranges`` or not a
-        valid scene is drawn again); all at ``center`` without a covariance.
-
-        Raises
-        ------
-        AnalysisError
-            No valid draw in MAX_DRAW_TRIES tries.
-        """
-        if covariance is None:
-            return [dict(center) for _ in range(self.records)]
-        x0 = _coordinates(center)
-        cov = np.asarray(covariance, dtype=float)
-        w, V = np.linalg.eigh(0.5 * (cov + cov.T))
-        L = V * np.sqrt(np.clip(w, 0.0, None))
-        rng = np.random.default_rng([self.seed, _DRAW_STREAM])
-        out: list[dict[str, float]] = []
-        for j in range(self.records):
-            for _ in range(MAX_DRAW_TRIES):
-                vals = {**center, **_values(x0 + L @ rng.standard_normal(x0.size))}
-                if ranges is not None and ranges.violations(vals):
-                    continue
-                try:
-                    fitted_scene(self.scene, vals)
-                except AnalysisError:
-                    continue
-                out.append(vals)
-                break
-            else:
-                raise AnalysisError(f"bootstrap: no parameter draw {j} inside the record's ranges in "
-                                    f"{MAX_DRAW_TRIES} tries (the fit's information is too flat)")
-        return out
-
-    def record_fit(self, values: dict[str, float], seed: int, duration: float, analyse: Analyse) -> dict[str, float]:
-        """Simulate the scene at ``values`` for ``duration`` s with ``seed``; the likelihood fit of its encoder
-        samples (``analyse``)."""
+    def paired_fits(self, values: dict[str, float], fit: LikelihoodFit, duration: float, analyse: Analyse
+                    ) -> tuple[dict[str, float], dict[str, float], dict[str, float]]:
+        """Simulate the scene at ``values`` for ``duration`` s; return the encoder fit's and the ground-truth
+        fit's values and the standard deviation of their difference (:func:`correction_sd`)."""
         scene = fitted_scene(self.scene, values)
-        star = analyse((s.t, s.theta_d, s.phi) for _, s in self.simulate(scene, seed, duration))
-        return {k: float(getattr(star.fit, k)) for k in CORRECTED}
+        grid = StreamingAngleResampler(fit.step, 2)
+        true_phi: list[np.ndarray] = []
+        true_tau: list[np.ndarray] = []
+        true_v: list[np.ndarray] = []
 
-    def __call__(self, fit: LikelihoodFit, duration: float, analyse: Analyse, ranges: FitRanges | None = None,
-                 covariance: np.ndarray | None = None) -> BiasCorrection:
+        def chunks() -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+            chunk: tuple[_Truth, _Samples]
+            for chunk in self.simulate(scene, self.seed, duration):
+                gt, s = chunk
+                g = grid.push(gt.phi, gt.t, gt.tau, gt.v)
+                true_phi.append(g.phi)
+                true_tau.append(g.values[0])
+                true_v.append(g.values[1])
+                yield s.t, s.theta_d, s.phi
+
+        star = analyse(chunks())
+        n = round(star.fit.angle_span / fit.step) + 1      # the same stretch of plate angle as the encoder fit
+        tphi, ttau, tv = (np.concatenate(x)[:n] for x in (true_phi, true_tau, true_v))
+        truth = fit_friction_likelihood(ttau, tv, step=fit.step, inertia=scene.plate.inertia,
+                                        velocity_threshold=fit.velocity_threshold, start=values, noise=False,
+                                        errors=False)
+        sd = correction_sd(star, GridFit(truth, ttau, tv, float(tphi[0]) if tphi.size else 0.0),
+                           inertia=scene.plate.inertia)
+        return ({k: float(getattr(star.fit, k)) for k in CORRECTED}, {k: float(getattr(truth, k)) for k in CORRECTED},
+                sd)
+
+    def __call__(self, fit: LikelihoodFit, duration: float, analyse: Analyse,
+                 ranges: FitRanges | None = None) -> BiasCorrection:
         """Correct ``fit`` (of a record ``duration`` s long).
 
         ``analyse(chunks) -> GridFit`` runs the same analysis (estimator,
-        grid, likelihood) on encoder chunks ``(t, theta_d, phi)``;
-        ``covariance`` is the fit's inverse information
-        (:func:`~shear_cell.analysis.friction_fit.information_covariance`).
+        grid, likelihood) on encoder chunks ``(t, theta_d, phi)``.
 
         Raises
         ------
         CorrectionRefusedError
-            The values to simulate about (the fit, or an iteration's corrected
+            The values to simulate (the fit, or an iteration's corrected
             values) are outside ``ranges``: nothing is simulated.
         AnalysisError
-            The fitted scene is not valid, no valid draw, or a bootstrap fit is degenerate.
+            The fitted scene is not valid, or the bootstrap fits are degenerate.
         """
         fitted = {k: float(getattr(fit, k)) for k in CORRECTED}
         if not (math.isfinite(duration) and duration > 0):
             raise AnalysisError(f"bootstrap: record duration {duration} s is not a positive number")
         boot_duration = self.factor * float(duration)
         current = fitted
-        draws: list[dict[str, float]] = []
-        fits: list[dict[str, float]] = []
         for _ in range(self.iterations):
             bad = ranges.violations(current) if ranges is not None else {}
             if bad:
                 raise CorrectionRefusedError(bad)
-            draws = self.draw(current, covariance, ranges)
-            fits = [self.record_fit(d, record_seed(self.seed, j), boot_duration, analyse)
-                    for j, d in enumerate(draws)]
-            devs = {k: np.array([deviation(k, f[k], d[k]) for f, d in zip(fits, draws, strict=True)])
-                    for k in CORRECTED}
-            current = correct(fitted, devs)
-        bc = BiasCorrection(fitted, tuple(draws), tuple(fits), current, {}, self.factor, boot_duration, self.seed)
-        return replace(bc, errors=bc.combine(dict(fit.errors)))
+            boot, true, sd = self.paired_fits(current, fit, boot_duration, analyse)
+            corrected, errors = correct(fitted, boot, true, fit.errors)
+            current = corrected
+        bc = BiasCorrection(fitted, boot, true, corrected, errors, self.factor, boot_duration, self.seed, sd)
+        return replace(bc, errors=bc.combine(fit.errors))
+
+
+def correction_sd(enc: GridFit, truth: GridFit, *, inertia: float) -> dict[str, float]:
+    """Standard deviation of the paired difference enc - truth of the corrected parameters.
+
+    Both fits see the same bootstrap record: their influences on the same
+    plate-angle blocks (:func:`~shear_cell.analysis.friction_fit.block_influence`;
+    blocks of ``BLOCK_CORRELATION_ANGLES`` / a, at most ``MAX_BLOCKS``)
+    differ by the estimator's error alone; the spread of that difference
+    over the blocks is the correction's error. tau0 in N m, the others of
+    the log of the parameter. NaNs when fewer than 2 blocks fit, or a
+    Hessian is singular.
+    """
+    nan = dict.fromkeys(CORRECTED, math.nan)
+    step = enc.fit.step
+    span = enc.fit.angle_span
+    k = int(min(MAX_BLOCKS, span * enc.fit.a / BLOCK_CORRELATION_ANGLES)) if enc.fit.a > 0 else 0
+    if k < 2 or enc.tau.size < 2 or truth.tau.size < 2:
+        return nan
+    length = span / k
+
+    def blocks(g: GridFit) -> np.ndarray:
+        phi = g.phi0 + np.arange(g.tau.size) * step
+        b: np.ndarray = np.clip(np.floor((phi - enc.phi0) / length), 0, k - 1).astype(np.intp)
+        return b
+
+    try:
+        ie = block_influence(enc.fit, enc.tau, enc.v, inertia=inertia, block_index=blocks(enc), noise=True)
+        it = block_influence(truth.fit, truth.tau, truth.v, inertia=inertia, block_index=blocks(truth), noise=False)
+    except np.linalg.LinAlgError:
+        return nan
+    m = min(ie.shape[0], it.shape[0])
+    d = ie[:m, :5] - it[:m, :5]
+    d = d - d.mean(axis=0)
+    var = np.sum(d * d, axis=0) * (m / max(m - 1, 1))
+    sd = np.sqrt(var)
+    # coordinates: tau0, gamma, ln omega0, ln a, ln D; gamma is corrected in log: d ln gamma = d gamma / gamma
+    g = enc.fit.gamma
+    return {"tau0": float(sd[0]), "gamma": float(sd[1] / g) if g > 0 else math.nan, "omega0": float(sd[2]),
+            "a": float(sd[3]), "D": float(sd[4])}

@@ -63,14 +63,13 @@ from shear_cell.analysis.uncertainty import sandwich_covariance
 from shear_cell.errors import AnalysisError, ParameterError
 
 __all__ = [
-    "COVARIANCE_COORDINATES",
     "BinnedMeans",
     "FrictionFit",
     "LikelihoodFit",
     "VelocityBins",
+    "block_influence",
     "fit_friction",
     "fit_friction_likelihood",
-    "information_covariance",
     "likelihood_errors",
     "likelihood_nll",
     "log_friction",
@@ -564,24 +563,27 @@ def _at_fit(fit: LikelihoodFit, tau: np.ndarray, v: np.ndarray, *, inertia: floa
     return f, (x if noise else x[:5])
 
 
-#: coordinates of :func:`information_covariance`: tau0 (N m), gamma (N m s/rad), then the logs of omega0, a, D
-COVARIANCE_COORDINATES = ("tau0", "gamma", "omega0", "a", "D")
+def block_influence(fit: LikelihoodFit, tau: np.ndarray, v: np.ndarray, *, inertia: float, block_index: np.ndarray,
+                    noise: bool = True, jacobian: bool = True) -> np.ndarray:
+    """First-order effect of each plate-angle block on the fit: -H^-1 s_b, shape (blocks, coordinates).
 
-
-def information_covariance(fit: LikelihoodFit, tau: np.ndarray, v: np.ndarray, *, inertia: float,
-                           jacobian: bool = True) -> np.ndarray:
-    """Inverse observed information of ``fit`` on the grid data it was fitted to, marginal to the friction and
-    landscape parameters: shape (5, 5) in :data:`COVARIANCE_COORDINATES` (tau0, gamma, ln omega0, ln a, ln D).
+    Coordinates: (tau0, gamma, ln omega0, ln a, ln D[, ln noise_std]). The
+    sum of the outer products over the blocks is the sandwich covariance;
+    the difference of two fits' influences on the same blocks (a paired
+    design) gives the covariance of the difference of the fits.
 
     Raises
     ------
     numpy.linalg.LinAlgError
         Singular Hessian.
     """
-    f, x = _at_fit(fit, tau, v, inertia=inertia, block_index=None, noise=True, jacobian=jacobian)
+    f, x = _at_fit(fit, tau, v, inertia=inertia, block_index=block_index, noise=noise, jacobian=jacobian)
     _, H = _fd_hessian(f, x)
-    cov = _inverse(H)[:5, :5]
-    out: np.ndarray = np.asarray(0.5 * (cov + cov.T), dtype=float)
+    scores = _fd_scores(f, x)
+    ok = np.all(np.isfinite(scores), axis=1)
+    K = int(np.max(block_index)) + 1
+    sb = np.array([np.bincount(block_index[ok], scores[ok, i], minlength=K) for i in range(x.size)]).T
+    out: np.ndarray = -(_inverse(H) @ sb.T).T
     return out
 
 

@@ -92,12 +92,6 @@ Uncertainty methods (``validity.X.err_method``)
     J summed over the same plate-angle blocks (per-grid-point score
     contributions added within each block), H the observed information;
     never below H^-1 (with few blocks J scatters low).
-``parametric_bootstrap``
-    the friction likelihood's tau0, gamma, omega0, D and a after the
-    bootstrap bias correction: the spread of the estimator's error over m
-    records simulated from the bag's scene at parameters drawn from the
-    fit's inverse information (:mod:`shear_cell.analysis.bootstrap`);
-    ``X_ci`` with the Student quantile of m - 1 degrees of freedom.
 ``stretch_bound``
     ``velocity.mean``: the plate angle is the drive angle minus the spring
     stretch, so the mean velocity over a window differs from the drive's
@@ -137,12 +131,12 @@ __all__ = [
 
 Code = Literal["short_record", "few_events", "model_rejected", "wrong_landscape", "at_bound", "fit_failed",
                "no_data", "not_computed", "no_uncertainty"]
-ErrMethod = Literal["block_bootstrap", "sandwich", "stretch_bound", "parametric_bootstrap"]
+ErrMethod = Literal["block_bootstrap", "sandwich", "stretch_bound"]
 #: every validity code (see the module docstring)
 CODES: tuple[str, ...] = ("short_record", "few_events", "model_rejected", "wrong_landscape", "at_bound",
                           "fit_failed", "no_data", "not_computed", "no_uncertainty")
 #: every uncertainty method (see the module docstring)
-ERR_METHODS: tuple[str, ...] = ("block_bootstrap", "sandwich", "stretch_bound", "parametric_bootstrap")
+ERR_METHODS: tuple[str, ...] = ("block_bootstrap", "sandwich", "stretch_bound")
 
 _NAN = float("nan")
 

@@ -231,9 +231,8 @@ def _spread(x: np.ndarray) -> float:
     return float(hi - lo) / 2
 
 
-def _quantile(plan: BlockPlan, dof: int | None = None) -> float:
-    """Student t quantile of the plan's level, with K - 1 degrees of freedom unless ``dof`` is given."""
-    return float(stats.t.ppf(0.5 + plan.confidence / 2, df=max(plan.count - 1 if dof is None else dof, 1)))
+def _quantile(plan: BlockPlan) -> float:
+    return float(stats.t.ppf(0.5 + plan.confidence / 2, df=max(plan.count - 1, 1)))
 
 
 def interval(value: float, replicates: np.ndarray, plan: BlockPlan, *, positive: bool = False) -> Estimate:
@@ -273,17 +272,16 @@ def interval(value: float, replicates: np.ndarray, plan: BlockPlan, *, positive:
 
 
 def interval_from_err(value: float, err: float, plan: BlockPlan, *, positive: bool = False,
-                      method: ErrMethod = "sandwich", dof: int | None = None) -> Estimate:
+                      method: ErrMethod = "sandwich") -> Estimate:
     """An estimate with a given 1-sigma ``err`` (e.g. a sandwich error from the plan's blocks).
 
-    The interval is ``value -+ t err`` (Student t, K - 1 degrees of freedom, or ``dof`` for an error
-    estimated from something else, e.g. m bootstrap records),
+    The interval is ``value -+ t err`` (Student t, K - 1 degrees of freedom),
     on the log scale (``value exp(-+ t err / value)``) for ``positive`` quantities
     with a relative error below 1.
     """
     if not plan.resolved:
         return Estimate.unresolved(plan.validity.code or "short_record", plan.validity.reason or "", raw=value)
-    q = _quantile(plan, dof)
+    q = _quantile(plan)
     if positive and value > 0 and math.isfinite(err) and err <= value:
         s = err / value
         ci = (value * math.exp(-q * s), value * math.exp(q * s))

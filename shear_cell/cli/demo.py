@@ -61,8 +61,8 @@ SMOOTHING_TIME = 0.051
 #: Seconds of each record kept in time for the velocity-vs-time figure.
 TRACE_SECONDS = 300.0
 #: Analysis options of the demo before the caller's ``--analysis-set`` items (which win): the friction
-#: likelihood's bootstrap bias correction costs ``bootstrap_records`` (5) more simulations of each record and
-#: is off; ``--analysis-set friction_bias_correction=bootstrap`` switches it on.
+#: likelihood's bootstrap bias correction costs one more simulation of each record (the long record's
+#: doubles its cost) and is off; ``--analysis-set friction_bias_correction=bootstrap`` switches it on.
 DEFAULT_ANALYSIS: tuple[str, ...] = ("friction_bias_correction=none",)
 
 
@@ -378,7 +378,7 @@ def supports(name: str, res: AnalysisResults) -> tuple[str, ...]:
     out.append(_verdict(res, EVENT_KEYS, "Event statistics"))
     if getattr(res.options, "friction_bias_correction", None) == "none":
         out.append("The friction likelihood (friction.*, stochastic_torque.likelihood.*) is not bias-corrected "
-                   "here: the bootstrap correction costs 5 more simulations of the record (--analysis-set "
+                   "here: the bootstrap correction costs one more simulation of the record (--analysis-set "
                    "friction_bias_correction=bootstrap turns it on; its size: bench/README.md, recovery).")
     return tuple(out)
 

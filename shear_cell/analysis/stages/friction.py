@@ -45,7 +45,6 @@ from shear_cell.analysis.friction_fit import (
     VelocityBins,
     fit_friction,
     fit_friction_likelihood,
-    information_covariance,
     likelihood_errors,
 )
 from shear_cell.analysis.option_fields import chain_post_init, is_int, is_pos, option, require
@@ -88,10 +87,8 @@ class FrictionOptions:
     friction_bias_correction: str = option("bootstrap", "bootstrap (parametric bootstrap of the bag's scene at "
                                            "the fit; needs the scene, log friction, an OU landscape) | none")
     bootstrap_factor: float = option(1.0, "bootstrap record length / data record length (>= 1)")
-    bootstrap_iterations: int = option(1, "1: records drawn about the fit; n: drawn again about the corrected "
-                                       "values (n x bootstrap_records simulations)")
-    bootstrap_records: int = option(5, "bootstrap records, at parameters drawn from the fit's inverse information; "
-                                    "their spread is the corrected values' error (Student t, records - 1 dof)")
+    bootstrap_iterations: int = option(1, "1: bias evaluated at the fit; n: re-evaluated at the corrected "
+                                       "values (n simulations)")
     bootstrap_seed: int | None = option(None, "seed of the bias-correction run; null: derived from the bag's "
                                         "seed (recorded in results.json)")
 
@@ -108,7 +105,6 @@ class FrictionOptions:
         require(self, "bootstrap_factor", is_pos(self.bootstrap_factor) and self.bootstrap_factor >= 1,
                 "a record-length ratio >= 1")
         require(self, "bootstrap_iterations", is_int(self.bootstrap_iterations, 1), "an integer >= 1")
-        require(self, "bootstrap_records", is_int(self.bootstrap_records, 2), "an integer >= 2")
         require(self, "bootstrap_seed", self.bootstrap_seed is None or is_int(self.bootstrap_seed, 0),
                 "null or an integer >= 0")
         chain_post_init(self, FrictionOptions)
@@ -263,16 +259,9 @@ def friction_point(bins: VelocityBins, grid_v: np.ndarray, lik_data: LikelihoodD
     if bias_corrector is not None and bootstrap_analyse is not None and landscape_law in (None, "ou") and not ridge:
         start = {k: float(getattr(raw, k)) for k in (*CORRECTED, "noise_std")}
         ranges = fit_ranges(lik_data, raw, m, opts.friction_max_points)
-        ftau, fv, _ = _thin(lik_data, m, opts.friction_max_points)
-        try:
-            cov: np.ndarray | None = information_covariance(raw, ftau, fv, inertia=inertia)
-        except np.linalg.LinAlgError:
-            cov = None
-            notes.append("friction likelihood: singular information; the bootstrap records are all simulated at "
-                         "the fit")
         try:
             bc = bias_corrector(raw, duration, lambda chunks: bootstrap_analyse(chunks, m, bias_corrector.factor,
-                                                                                start), ranges, cov)
+                                                                                start), ranges)
             c = bc.corrected
             lik = replace(raw, tau0=c["tau0"], gamma=c["gamma"], omega0=c["omega0"], D=c["D"], a=c["a"])
         except AnalysisError as err:
@@ -333,15 +322,13 @@ class FrictionResult:
         out["friction.likelihood.bootstrap.seed"] = bc.seed if bc else None
         out["friction.likelihood.bootstrap.factor"] = bc.factor if bc else nan
         out["friction.likelihood.bootstrap.duration"] = bc.duration if bc else nan
-        out["friction.likelihood.bootstrap.records"] = bc.records if bc else 0
         # diagnostics of the correction (no uncertainty of their own): only beside a resolved corrected estimate
-        bias, spread = (bc.bias, bc.spread) if bc else ({}, {})
         for k in CORRECTED:
             est = self.friction[k] if k in _KEYS else self.likelihood[k]
             on = est.resolved and self.method == "likelihood"
             out[f"friction.likelihood.uncorrected.{k}"] = (bc.fitted[k] if bc else est.value) if on else nan
-            out[f"friction.likelihood.bootstrap.bias.{k}"] = bias[k] if bc and on else nan
-            out[f"friction.likelihood.bootstrap.spread.{k}"] = spread[k] if bc and on else nan
+            out[f"friction.likelihood.bootstrap.{k}"] = bc.bootstrap[k] if bc and on else nan
+            out[f"friction.likelihood.bootstrap_truth.{k}"] = bc.bootstrap_truth[k] if bc and on else nan
         return out
 
 
@@ -404,23 +391,15 @@ def _binned(fb: FrictionFit | None, fb_err: str | None, bins: VelocityBins, base
 
 
 def _gate_likelihood(lik: LikelihoodFit, plan: BlockPlan, vmax: float, landscape_law: str | None,
-                     friction_law: str | None, ranges: FitRanges | None = None,
-                     bias_correction: BiasCorrection | None = None
+                     friction_law: str | None, ranges: FitRanges | None = None
                      ) -> tuple[dict[str, Estimate], dict[str, Estimate]]:
     """The likelihood's friction and landscape estimates with their gates (``ranges``: the physical ranges of
-    the record, a value outside them is ``at_bound``). With a ``bias_correction`` the corrected parameters'
-    intervals are the bootstrap records' (Student t with records - 1 degrees of freedom)."""
+    the record, a value outside them is ``at_bound``)."""
     e = lik.errors
-
-    def iv(k: str, positive: bool) -> Estimate:
-        value = float(getattr(lik, k))
-        if bias_correction is not None and k in CORRECTED:
-            return interval_from_err(value, e[k], plan, positive=positive, method="parametric_bootstrap",
-                                     dof=bias_correction.dof)
-        return interval_from_err(value, e[k], plan, positive=positive)
-
-    fr = {"tau0": iv("tau0", False), "gamma": iv("gamma", False), "omega0": iv("omega0", True)}
-    land = {k: iv(k, True) for k in ("D", "a", "noise_std")}
+    fr = {"tau0": interval_from_err(lik.tau0, e["tau0"], plan),
+          "gamma": interval_from_err(lik.gamma, e["gamma"], plan),
+          "omega0": interval_from_err(lik.omega0, e["omega0"], plan, positive=True)}
+    land = {k: interval_from_err(getattr(lik, k), e[k], plan, positive=True) for k in ("D", "a", "noise_std")}
     if lik.err_method != "sandwich":
         why = "the block sandwich covariance could not be formed (singular information): no honest error bar"
         fr = {k: v.gate(False, "no_uncertainty", why) for k, v in fr.items()}
@@ -509,7 +488,7 @@ def run_friction(point: FrictionPoint, bins: VelocityBins, base: BaseBlockSums, 
         lik = replace(lik, errors=bc.combine(raw.errors) if bc else raw.errors, hessian_errors=raw.hessian_errors,
                       err_method=raw.err_method)
     ranges = fit_ranges(lik_data, lik, point.m, opts.friction_max_points)
-    fr, land = _gate_likelihood(lik, plan, vmax, landscape_law, friction_law, ranges, point.bias_correction)
+    fr, land = _gate_likelihood(lik, plan, vmax, landscape_law, friction_law, ranges)
     return FrictionResult(fr, "likelihood", binned, land, point.binned_fit, lik, tau_d, point.bias_correction,
                           tuple(notes))
 
