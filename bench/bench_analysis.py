@@ -14,8 +14,8 @@ means within FLAT_TOLERANCE of the 1 h bag's resident memory over the
 imports; the growth is stated per rad of plate travel (what the analysis
 keeps grows with the plate angle: the angle-grid series, the likelihood
 grid, the base-block sums, the events) and per simulated second. The bias
-correction (simulations and analyses of records of the same length,
-``bootstrap_records`` of them) is timed separately, on a bag of the ``recovery`` scene (on ``paper`` its fit does
+correction (one more simulation and analysis of a record of the same
+length) is timed separately, on a bag of the ``recovery`` scene (on ``paper`` its fit does
 not reach omega0 and the correction is refused before simulating: nothing
 to time). Target (issue 11, item 6): a 1 h, 1 kHz bag in <= 30 s of
 compute, memory flat in bag length.
@@ -39,7 +39,7 @@ from typing import Any
 
 import benchlib
 
-BENCH_PROTOCOL = 2
+BENCH_PROTOCOL = 1
 #: memory is flat when the longest bag's resident memory over the imports is within this fraction of the 1 h bag's
 FLAT_TOLERANCE = 0.10
 
@@ -164,8 +164,8 @@ def main(argv: list[str] | None = None) -> int:
                 "`shear_cell/analysis/stages/record.py` lists the buffers and their bytes per rad; the 1 mrad "
                 "grid series alone are 40 B per grid step, 40 kB/rad), plus the bag reader's index of the MCAP "
                 "chunks (held while the samples are read).")
-    corr_text = (f" The bootstrap bias correction of the likelihood (simulations and analyses of records of the "
-                 f"same length, `bootstrap_records` of them) is timed on a {corr['duration_s']:g} s bag of "
+    corr_text = (f" The bootstrap bias correction of the likelihood (one more simulation and analysis of a record "
+                 f"of the same length) is timed on a {corr['duration_s']:g} s bag of "
                  f"`{corr['scene']}` ({corr['samples']} "
                  f"samples): the analysis takes {corr['cpu_without_s']:.1f} s CPU without it and "
                  f"{corr['cpu_with_s']:.1f} s with it ({'ran' if corr['ran'] else 'did not run'}), i.e. the "

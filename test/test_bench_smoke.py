@@ -114,7 +114,10 @@ def test_bench_run_smoke(tmp_path: Path) -> None:
     assert proc.returncode == 0, proc.stdout + proc.stderr + report[-3000:]
     runs = json.loads((tmp_path / "report" / "_runs.json").read_text())
     ran = [n for n, r in runs.items() if r["status"] == "ok"]
-    assert {"work_precision", "bench_kernels"} <= set(ran), runs
+    # every committed benchmark script is on the protocol and ran (a typo in BENCH_PROTOCOL silently skips it)
+    scripts = {p.stem for p in (ROOT / "bench").glob("*.py")
+               if p.stem.startswith("bench_") or p.stem == "work_precision"}
+    assert scripts <= set(ran), {n: runs.get(n, {}).get("status", "not listed") for n in scripts - set(ran)}
     for name in ran:
         assert (tmp_path / "report" / f"{name}.md").read_text().startswith("## ")
         assert "Rerun: `python bench/" in report
