@@ -48,6 +48,8 @@ from shear_cell.offline import simulate_encoder
 from shear_cell.scenes import load_scene
 
 BENCH_PROTOCOL = 1
+#: trials taken from the cache and run by the last :func:`run` (for the report's text)
+RUN_COUNTS: dict[str, int] = {"cached": 0, "run": 0}
 RECOVERY_KEYS = ("friction.tau0", "friction.gamma", "friction.omega0", "stochastic_torque.likelihood.D",
                  "stochastic_torque.likelihood.a", "velocity.mean")
 
@@ -113,6 +115,8 @@ def run(jobs: list[tuple[str, int, float]], n_proc: int, cache: Path | None = No
             done[key] = val
     todo = [j for j in jobs if j not in done]
     results = [done[j] for j in jobs if j in done]
+    print(f"bench_calibration: {len(results)} of {len(jobs)} trials from the cache, {len(todo)} to run", flush=True)
+    RUN_COUNTS.update(cached=len(results), run=len(todo))
     fh = cache.open("a") if cache is not None else None
     try:
         if n_proc > 1:
@@ -230,8 +234,11 @@ def main(argv: list[str] | None = None) -> int:
     body = (f"Coverage of the reported 95 % intervals over independent seeds, against known truth; target "
             f"85-99 % and |mean z| small. `record` is in correlation angles 1/a (synthetic cases) or in "
             f"simulated seconds (`recovery`: a = 2, drive 0.005 rad/s, so 2000 s ~ 20 and 8000 s ~ 80 "
-            f"correlation angles). Wall time {wall:.0f} s on {min(args.jobs, 2)} processes; CPU seconds per "
-            f"case and length: {cpu}.{crash_text}\n\n{table}\n\n{_figure(rows, args.report)}\n")
+            f"correlation angles). Wall time {wall:.0f} s on {min(args.jobs, 2)} processes, "
+            f"{RUN_COUNTS['cached']} of {RUN_COUNTS['cached'] + RUN_COUNTS['run']} trials from the cache "
+            f"(`OUT/bench_calibration_trials.jsonl`, written by the runs that made them); seconds per case and "
+            f"length, summed over its trials as they ran: {cpu}.{crash_text}\n\n{table}\n\n"
+            f"{_figure(rows, args.report)}\n")
     benchlib.write_section(args.report, __file__, "Calibration of the uncertainties (bench_calibration)", body)
     return 0
 
