@@ -34,6 +34,7 @@ import math
 import sys
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -271,6 +272,18 @@ def stochastic(smoke: bool, weak_duration: float) -> dict:
             "noise_floor": floor, "rows": rows, "strong_orders": orders, "solve_ivp": ivp}
 
 
+def _det_panel(ax: Any, det: dict, cpu_key: str, err_key: str, ivp_label: str) -> None:
+    """One work-precision panel of the deterministic scene: each scheme's dt ladder and solve_ivp's rtol ladder."""
+    for scheme in SCHEMES:
+        r = [x for x in det["rows"] if x["scheme"] == scheme]
+        ax.loglog([x[cpu_key] for x in r], [max(x[err_key], 1e-16) for x in r], "o-",
+                  label=f"{scheme} (order {det['orders'][scheme][err_key]:.2f})")
+    for method in ("RK45", "DOP853"):
+        r = [x for x in det["solve_ivp"] if x["method"] == method]
+        ax.loglog([x[cpu_key] for x in r], [max(x[err_key], 1e-16) for x in r], "s--",
+                  label=f"solve_ivp {method}, {ivp_label}")
+
+
 def _figure(det: dict, sto: dict, report: Path | None) -> str:
     import matplotlib as mpl
 
@@ -279,27 +292,13 @@ def _figure(det: dict, sto: dict, report: Path | None) -> str:
 
     fig, axes = plt.subplots(1, 3, figsize=(16, 4.5))
     ax = axes[0]
-    for scheme in SCHEMES:
-        r = [x for x in det["rows"] if x["scheme"] == scheme]
-        ax.loglog([x["cpu_s"] for x in r], [max(x["trajectory_err_rad"], 1e-16) for x in r], "o-",
-                  label=f"{scheme} (order {det['orders'][scheme]['trajectory_err_rad']:.2f})")
-    for method in ("RK45", "DOP853"):
-        r = [x for x in det["solve_ivp"] if x["method"] == method]
-        ax.loglog([x["cpu_s"] for x in r], [max(x["trajectory_err_rad"], 1e-16) for x in r], "s--",
-                  label=f"solve_ivp {method} (rtol ladder)")
+    _det_panel(ax, det, "cpu_s", "trajectory_err_rad", "rtol ladder")
     ax.set_xlabel("CPU time (s)")
     ax.set_ylabel("max plate-angle error (rad)")
     ax.set_title(f"deterministic stick-slip, {det['t_end']:g} s ({det['ref_slips']} slips), 100 Hz")
     ax.legend(fontsize=8)
     ax = axes[1]
-    for scheme in SCHEMES:
-        r = [x for x in det["rows"] if x["scheme"] == scheme]
-        ax.loglog([x["events_cpu_s"] for x in r], [max(x["duration_err_s"], 1e-16) for x in r], "o-",
-                  label=f"{scheme} (order {det['orders'][scheme]['duration_err_s']:.2f})")
-    for method in ("RK45", "DOP853"):
-        r = [x for x in det["solve_ivp"] if x["method"] == method]
-        ax.loglog([x["events_cpu_s"] for x in r], [max(x["duration_err_s"], 1e-16) for x in r], "s--",
-                  label=f"solve_ivp {method}, no dense output")
+    _det_panel(ax, det, "events_cpu_s", "duration_err_s", "no dense output")
     ax.set_xlabel("CPU time, slip events only (s)")
     ax.set_ylabel("max slip-duration error (s)")
     ax.set_title("deterministic stick-slip, slip events only")

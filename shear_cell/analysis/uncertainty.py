@@ -33,6 +33,7 @@ __all__ = [
     "BlockPlan",
     "LagSums",
     "UncertaintyOptions",
+    "block_lag_products",
     "block_sums",
     "interval",
     "interval_from_err",
@@ -363,6 +364,19 @@ class LagSums:
         return out
 
 
+def block_lag_products(d: np.ndarray, start: int, end: int, max_lag: int) -> np.ndarray:
+    """sum_i d_i d_{i+j} over i in [start, end) with i + j < len(d), for j = 0..max_lag (fewer near the end).
+
+    One FFT cross-correlation of the block against the block and the next ``max_lag`` points.
+    """
+    seg = d[start: min(end + max_lag, d.size)]
+    blk = d[start:end]
+    nfft = 1 << math.ceil(math.log2(seg.size + blk.size))
+    cc = np.fft.irfft(np.conj(np.fft.rfft(blk, nfft)) * np.fft.rfft(seg, nfft), nfft)
+    out: np.ndarray = cc[: min(max_lag + 1, seg.size)]
+    return out
+
+
 def lag_sums(x: np.ndarray, plan: BlockPlan, max_lag: int, *, mean_terms: bool = True) -> LagSums:
     """:class:`LagSums` of the grid series ``x`` cut by ``plan`` into its K blocks, lags 0..max_lag."""
     x = np.asarray(x, dtype=float)
@@ -384,12 +398,8 @@ def lag_sums(x: np.ndarray, plan: BlockPlan, max_lag: int, *, mean_terms: bool =
         s, e = int(edges[b]), int(edges[b + 1])
         if e <= s:
             continue
-        seg = d[s: min(e + J, n)]
-        blk = d[s:e]
-        nfft = 1 << math.ceil(math.log2(seg.size + blk.size))
-        cc = np.fft.irfft(np.conj(np.fft.rfft(blk, nfft)) * np.fft.rfft(seg, nfft), nfft)
-        m = min(J + 1, seg.size)
-        S[b, :m] = cc[:m]
+        cc = block_lag_products(d, s, e, J)
+        S[b, :cc.size] = cc
         hi = np.minimum(e, n - lags)                     # i in [s, hi): i + j < n
         cnt = np.maximum(hi - s, 0)
         nn[b] = cnt

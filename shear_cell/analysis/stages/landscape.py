@@ -25,7 +25,7 @@ from shear_cell.analysis.option_fields import chain_post_init, is_int, is_pos, o
 from shear_cell.analysis.results import Code, Estimate
 from shear_cell.analysis.spectrum import SpectrumFit, fit_ou_spectrum, lag_window_spectrum
 from shear_cell.analysis.stages.correlation import CorrelationOptions, correlation_point, run_correlation
-from shear_cell.analysis.uncertainty import BlockPlan, interval
+from shear_cell.analysis.uncertainty import BlockPlan, block_lag_products, interval
 from shear_cell.errors import AnalysisError, ParameterError
 
 __all__ = ["CORNER_MAX_FRACTION", "LandscapeOptions", "LandscapeResult", "estimator_wavenumber_limit",
@@ -149,12 +149,8 @@ def replicate_autocovariances(x: np.ndarray, plan: BlockPlan, nlag: int,
             w = W[:, b]
             if end <= start or not w.any():
                 continue
-            seg = d[start: min(end + J, n)]
-            blk = d[start:end]
-            nfft = 1 << math.ceil(math.log2(seg.size + blk.size))
-            cc = np.fft.irfft(np.conj(np.fft.rfft(blk, nfft)) * np.fft.rfft(seg, nfft), nfft)
-            m = min(J + 1, seg.size)
-            s[:, :m] += w[:, None] * cc[:m]
+            cc = block_lag_products(d, start, end, J)
+            s[:, :cc.size] += w[:, None] * cc
             nj += w[:, None] * np.maximum(np.minimum(end, n - lags) - start, 0)
         with np.errstate(invalid="ignore", divide="ignore"):
             s /= nj
