@@ -20,12 +20,13 @@ PKG = ROOT / "shear_cell"
 #: -> offline / analysis -> sweep -> nodes / cli. Nothing below nodes imports rclpy.
 ALLOWED: dict[str, set[str]] = {
     "errors": set(),
+    "jit": set(),
     "seeds": {"errors"},
     "stamps": {"errors"},
     "share": {"errors"},
     "scenes": {"errors", "seeds"},
-    "motor": {"errors", "scenes"},
-    "plate": {"errors", "seeds", "stamps", "scenes", "motor"},
+    "motor": {"errors", "jit", "scenes"},
+    "plate": {"errors", "jit", "seeds", "stamps", "scenes", "motor"},
     "encoder": {"errors", "scenes"},
     "estimator": {"errors"},
     "statistics": {"errors", "estimator"},

@@ -8,21 +8,19 @@ angle ``theta_D(t)`` and the stretch gained during a stick (its integral
 between two times) are quadratic polynomials per segment, and the time at
 which a stick ends has a closed form (:func:`reach_time`).
 
-The ``@njit`` functions take the segment arrays ``(tk, wk, sk, thk)``
+The compiled functions (:func:`shear_cell.jit.kernel`) take the segment arrays ``(tk, wk, sk, thk)``
 (start times, start velocities, slopes, motor angle at the start) so the
 compiled simulation loop can call them.
 """
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Any, TypeVar
 
 import numpy as np
-from numba import njit
 
 from shear_cell.errors import ParameterError
+from shear_cell.jit import kernel
 from shear_cell.scenes.drive_rules import check_drive
 from shear_cell.scenes.spec import DriveSpec
 
@@ -139,27 +137,13 @@ def drive_from_spec(spec: DriveSpec) -> DriveProfile:
 
 # ---------------------------------------------------------------- compiled helpers
 
-F = TypeVar("F", bound=Callable[..., Any])
-
-
-def _kernel() -> Callable[[F], F]:
-    """``numba.njit`` as ``shear_cell.plate.jit.kernel`` (the layering keeps motor from importing plate).
-
-    Cached, numpy's error model, no reference counting: nothing here allocates
-    an array, and the simulation loop calls these helpers for every sample.
-    """
-    deco: Callable[[F], F] = njit(  # type: ignore[call-overload]  # _nrt is not in numba's stubs
-        cache=True, error_model="numpy", _nrt=False)
-    return deco
-
-
-@_kernel()
+@kernel()
 def seg_index(tk: np.ndarray, t: float) -> int:
     """Index k of the segment containing ``t`` (largest k with ``tk[k] <= t``)."""
     return max(int(np.searchsorted(tk, t, side="right")) - 1, 0)
 
 
-@_kernel()
+@kernel()
 def seg_end(tk: np.ndarray, k: int) -> float:
     """End time (s) of segment k (inf for the last one)."""
     if k + 1 < tk.size:
@@ -167,19 +151,19 @@ def seg_end(tk: np.ndarray, k: int) -> float:
     return math.inf
 
 
-@_kernel()
+@kernel()
 def seg_omega(tk: np.ndarray, wk: np.ndarray, sk: np.ndarray, k: int, t: float) -> float:
     """omega_D(t) (rad/s) on segment k."""
     return float(wk[k] + sk[k] * (t - tk[k]))
 
 
-@_kernel()
+@kernel()
 def seg_integral(tk: np.ndarray, wk: np.ndarray, sk: np.ndarray, k: int, a: float, b: float) -> float:
     """Integral of omega_D over ``[a, b]`` inside segment k (rad)."""
     return float((b - a) * (wk[k] + 0.5 * sk[k] * ((a - tk[k]) + (b - tk[k]))))
 
 
-@_kernel()
+@kernel()
 def integral(tk: np.ndarray, wk: np.ndarray, sk: np.ndarray, a: float, b: float) -> float:
     """Integral of omega_D over ``[a, b]``, ``a <= b`` (rad), segment by segment."""
     k = seg_index(tk, a)
@@ -194,14 +178,14 @@ def integral(tk: np.ndarray, wk: np.ndarray, sk: np.ndarray, a: float, b: float)
         k += 1
 
 
-@_kernel()
+@kernel()
 def theta_at(tk: np.ndarray, wk: np.ndarray, sk: np.ndarray, thk: np.ndarray, t: float) -> float:
     """Motor angle theta_D(t) (rad)."""
     k = seg_index(tk, t)
     return float(thk[k] + seg_integral(tk, wk, sk, k, tk[k], t))
 
 
-@_kernel()
+@kernel()
 def reach_time(tk: np.ndarray, wk: np.ndarray, sk: np.ndarray, t0: float, need: float) -> float:
     """Smallest ``t >= t0`` with ``integral(t0, t) >= need`` (s); inf if never.
 

@@ -99,8 +99,7 @@ PLATE_SIM: tuple[Param, ...] = (
           read_only=True),
     Param("motor_lead", MOTOR_LEAD_S, "largest lead of simulated time over the motor's clock (s): the motor "
           f"stamps its commands command_latency (default {COMMAND_LATENCY_S:g} s) ahead of its clock, so any "
-          "lead below that keeps every "
-          "command ahead of the simulation", low=0.001, high=60.0, read_only=True),
+          "lead below that keeps every command ahead of the simulation", low=0.001, high=60.0, read_only=True),
     Param("pace_on", ["motor", "encoder", "torque_estimator", "statistics", "recorder"],
           "nodes (under this node's namespace) whose progress bounds the simulation; those not "
           "in graph_nodes are ignored", read_only=True),

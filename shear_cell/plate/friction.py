@@ -32,7 +32,7 @@ from typing import Protocol
 import numpy as np
 
 from shear_cell.errors import ParameterError
-from shear_cell.plate.jit import kernel
+from shear_cell.jit import kernel
 from shear_cell.scenes.spec import FrictionSpec
 
 LOG, LINEAR, COULOMB = 0, 1, 2

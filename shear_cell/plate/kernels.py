@@ -67,9 +67,9 @@ from typing import NamedTuple
 
 import numpy as np
 
+from shear_cell.jit import kernel
 from shear_cell.motor.drive import integral, reach_time, seg_index, seg_integral, seg_omega
 from shear_cell.plate.friction import LINEAR, LOG, static_threshold
-from shear_cell.plate.jit import kernel
 from shear_cell.plate.landscape import LI_FULL, LI_LAW, NONE, LandscapeState, evaluate_slot, keep_from
 
 __all__ = [

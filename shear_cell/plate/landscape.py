@@ -63,7 +63,7 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from shear_cell.errors import ParameterError, SimulationError
-from shear_cell.plate.jit import kernel
+from shear_cell.jit import kernel
 from shear_cell.scenes.spec import LandscapeSpec
 from shear_cell.seeds import check_seed
 

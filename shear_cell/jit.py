@@ -1,7 +1,8 @@
 """How the simulation kernels are compiled: numba nopython, cached, without reference counting.
 
 :func:`kernel` is ``numba.njit`` with the options every compiled function of
-the simulator uses (landscape, kernels, friction):
+the simulator uses (``plate``: landscape, kernels, friction; ``motor.drive``:
+the drive profile's helpers the loop calls for every sample):
 
 - ``cache=True``: compiled once per machine, loaded from the cache after;
 - ``error_model="numpy"``: a division by zero gives inf/nan (which the
@@ -14,9 +15,6 @@ the simulator uses (landscape, kernels, friction):
   integrator's spacing (its reference-count pruning pass does not remove
   them across calls, numba/numba#2345). ``bench/bench_kernels.py`` measures
   the compiled loop against the same loop in C.
-
-``shear_cell.motor.drive`` compiles its helpers the same way (the package
-layering keeps it from importing this module).
 """
 from __future__ import annotations
 
