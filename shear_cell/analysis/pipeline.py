@@ -602,10 +602,8 @@ def analyze_bag(path: str | Path, *, options: AnalysisOptions | None = None, enc
             bag.close()
 
         cb = (lambda n: progress(n, total)) if progress is not None else None
-        corrector = None
         no_simulate = opts.friction_bias_correction == "bootstrap" and scene is not None and simulate is None
-        if opts.friction_bias_correction == "bootstrap" and scene is not None and simulate is not None:
-            corrector = corrector_for(scene, bag.seed, opts, simulate)
+        corrector = corrector_for(scene, bag.seed, opts, simulate)
         res = analyze_chunks(gen(), kappa=float(kappa), inertia=float(inertia), rate=float(rate), options=opts,
                              resolution=resolution, scene=flat_scene, progress=cb, bias_corrector=corrector,
                              seed=bag.seed)

@@ -112,7 +112,8 @@ class FrictionOptions:
 
 @dataclass(frozen=True)
 class LikelihoodData:
-    """The likelihood grid of a record: torque (N m) and velocity (rad/s) every ``step`` rad from ``phi0``."""
+    """The likelihood grid of a record: torque (N m) and velocity (rad/s) every ``step`` rad from ``phi0``
+    (float32 from the record stage's accumulator; the fit computes in float64)."""
 
     tau: np.ndarray
     v: np.ndarray
@@ -158,14 +159,15 @@ def fit_likelihood(data: LikelihoodData, grid_v: np.ndarray, *, inertia: float, 
     """
     if m is None:
         m = smoothing_multiple(grid_v, data.step, rate=rate, window=window)
-    ftau, fv, _ = _thin(data, m, max_points or opts.friction_max_points)
-    return fit_friction_likelihood(ftau, fv, step=m * data.step, inertia=inertia, velocity_threshold=threshold,
-                                   start=start, errors=False), m
+    g = fit_likelihood_grid(data, inertia=inertia, threshold=threshold, opts=opts, m=m,
+                            max_points=max_points or opts.friction_max_points, start=start)
+    return g.fit, m
 
 
 def fit_likelihood_grid(data: LikelihoodData, *, inertia: float, threshold: float, opts: FrictionOptions, m: int,
                         max_points: int, start: dict[str, float] | None) -> GridFit:
-    """:func:`fit_likelihood` at a given grid multiple ``m``, with the grid data fitted (the bootstrap's fit)."""
+    """The likelihood fit (no errors) of every m-th grid point, the first ``max_points``, with the grid data it
+    was fitted to (the fit of :func:`fit_likelihood` and of the bootstrap records)."""
     ftau, fv, fphi = _thin(data, m, max_points)
     fit = fit_friction_likelihood(ftau, fv, step=m * data.step, inertia=inertia, velocity_threshold=threshold,
                                   start=start, errors=False)

@@ -227,13 +227,6 @@ class _GrowingBlocks:
             self.pieces = [(0, out)]
         return out
 
-    def first_column(self) -> np.ndarray:
-        """Sum of the first cell's first column per block (all blocks held)."""
-        out = np.zeros(self.blocks)
-        for lo, piece in self.pieces:
-            out[lo:lo + piece.shape[0]] += piece[:, 0, 0]
-        return out
-
 
 class Accumulator:
     """Per-sample streaming stage: bounded state, fed with encoder chunks (s, rad, rad).
@@ -407,7 +400,7 @@ class Accumulator:
 
     def base_blocks(self) -> BaseBlockSums:
         """Per-base-block sample counts and binned sums (see the module docstring)."""
-        used = np.flatnonzero(self._counts.first_column() > 0)
+        counts = self._counts.used(self._counts.blocks)[:, 0, :]
+        used = np.flatnonzero(counts[:, 0] > 0)
         n = int(used[-1]) + 1 if used.size else 0
-        counts = self._counts.used(n)[:, 0, :]
-        return BaseBlockSums(self.base_origin, self.base_len, counts[:, 0], counts[:, 1], self._binned.used(n))
+        return BaseBlockSums(self.base_origin, self.base_len, counts[:n, 0], counts[:n, 1], self._binned.used(n))
