@@ -56,6 +56,8 @@ from shear_cell.scenes.spec import Scene, SchemeName
 
 BENCH_PROTOCOL = 1
 SCHEMES = ("euler", "rk2", "rk4")
+#: right-hand-side evaluations per step of each scheme (the stop finder's retakes are not counted)
+STAGES = {"euler": 1, "rk2": 2, "rk4": 4}
 SEED = 5
 WEAK_KEYS = ("strong_rel_err", "rate_per_s_rel_err", "mean_duration_s_rel_err", "mean_size_rad_rel_err",
              "duration_ks", "big_rate_per_s_rel_err", "big_mean_duration_s_rel_err", "mean_velocity_err")
@@ -102,10 +104,44 @@ def _same_slips(a: StickSlipRun, b: StickSlipRun) -> bool:
     return all(np.array_equal(getattr(a, k), getattr(b, k)) for k in ("t_detach", "t_stop", "phi_detach", "phi_stop"))
 
 
-def _best_events_cost(rows: list[dict], dur: float, size: float) -> float:
-    """Cheapest events-only CPU time of our runs with duration AND size errors <= (dur, size)."""
-    ok = [r["events_cpu_s"] for r in rows if r["duration_err_s"] <= dur and r["size_err_rad"] <= size]
-    return min(ok) if ok else math.nan
+def _best_events_row(rows: list[dict], dur: float, size: float) -> dict | None:
+    """The cheapest (events-only CPU) of our runs with duration AND size errors <= (dur, size), or None."""
+    ok = [r for r in rows if r["duration_err_s"] <= dur and r["size_err_rad"] <= size]
+    return min(ok, key=lambda r: r["events_cpu_s"]) if ok else None
+
+
+def _evaluation_cause(ivp: list[dict]) -> str:
+    """The measured cause of the events speed ratio: CPU per right-hand-side evaluation on both sides, and how
+    many more evaluations our fixed-step runs need where the ratio is lowest."""
+    pts = [r for r in ivp if math.isfinite(r["events_ratio"]) and r["events_evaluations"] > 0
+           and r["ours_events_evaluations"] > 0]
+    if not pts:
+        return "Cost per right-hand-side evaluation: not resolved (no comparable point)."
+    theirs = float(np.median([r["events_cpu_s"] / r["events_evaluations"] for r in pts]))
+    ours = float(np.median([r["ours_events_cpu_s"] / r["ours_events_evaluations"] for r in pts]))
+    low = min(pts, key=lambda r: r["events_ratio"])
+    high = max(pts, key=lambda r: r["events_ratio"])
+
+    def more(r: dict) -> float:
+        return float(r["ours_events_evaluations"] / r["events_evaluations"])
+
+    return (f"Why the ratio is lowest where it is (measured in the same runs): one right-hand-side evaluation "
+            f"costs solve_ivp {theirs * 1e6:.3g} us (median; a Python callback and its step control) and our "
+            f"kernel {ours * 1e9:.3g} ns (CPU over stages x steps of the slips, a lower bound on our evaluations), "
+            f"{theirs / ours:.3g}x less. The speed ratio is that factor divided by how many more evaluations our "
+            f"fixed-step run needs for the same error: {more(high):.3g}x at {high['method']} rtol {high['rtol']:g} "
+            f"(ratio {high['events_ratio']:.3g}x) but {more(low):.3g}x at {low['method']} rtol {low['rtol']:g} "
+            f"(ratio {low['events_ratio']:.3g}x), where solve_ivp's adaptive order "
+            f"{8 if low['method'] == 'DOP853' else 5} takes long steps and our order 4 with a fixed dt does not. "
+            "Our evaluations leave little to save (an rk4 step is 4 of them, each with a logarithm of the "
+            "friction law), so the way to >= 100x there would be a higher-order scheme, which pays only on "
+            "smooth slips (the stochastic scenes' OU landscape is not differentiable).")
+
+
+def _evaluations(run: StickSlipRun, scheme: str, dt: float) -> int:
+    """Right-hand-side evaluations of our run: stages x steps of its slips (each slip ceil(duration / dt)
+    steps; the stop finder's retakes of the last step are not counted, so this is a lower bound)."""
+    return STAGES[scheme] * int(np.sum(np.ceil(run.durations / dt)))
 
 
 #: every timed configuration (ours and solve_ivp alike) runs at least MIN_REPS times and until its
@@ -147,6 +183,7 @@ def deterministic(smoke: bool) -> dict:
                 raise AnalysisError(f"{scheme} dt={dt}: the events-only run's slips differ from the 100 Hz run's")
             e = stick_slip_errors(run, ref)
             rows.append({"scheme": scheme, "dt_s": dt, "cpu_s": run.cpu, "events_cpu_s": ev.cpu,
+                         "evaluations": _evaluations(ev, scheme, dt),
                          "duration_err_s": e["duration_s"], "size_err_rad": e["size_rad"],
                          "trajectory_err_rad": e["trajectory_rad"], "slips": run.t_stop.size})
             print(f"det {scheme:5s} dt={dt:.3e} cpu={run.cpu:.4f} events cpu={ev.cpu:.5f} "
@@ -167,12 +204,16 @@ def deterministic(smoke: bool) -> dict:
                 raise AnalysisError(f"solve_ivp {method} rtol={rtol}: slips differ without dense output")
             e = stick_slip_errors(run, ref)
             best = _best_cost_at(rows, "trajectory_err_rad", e["trajectory_rad"])
-            best_ev = _best_events_cost(rows, e["duration_s"], e["size_rad"])
+            ev_row = _best_events_row(rows, e["duration_s"], e["size_rad"])
+            best_ev = ev_row["events_cpu_s"] if ev_row is not None else math.nan
             ivp.append({"method": method, "rtol": rtol, "cpu_s": run.cpu, "events_cpu_s": evr.cpu,
                         "trajectory_err_rad": e["trajectory_rad"], "duration_err_s": e["duration_s"],
                         "size_err_rad": e["size_rad"], "ours_cpu_s": best,
                         "ratio": run.cpu / best if best > 0 else math.nan, "ours_events_cpu_s": best_ev,
-                        "events_ratio": evr.cpu / best_ev if best_ev > 0 else math.nan})
+                        "events_ratio": evr.cpu / best_ev if best_ev > 0 else math.nan,
+                        "events_evaluations": evr.evaluations,
+                        "ours_events_evaluations": ev_row["evaluations"] if ev_row is not None else -1,
+                        "ours_events_scheme": f"{ev_row['scheme']} {ev_row['dt_s']:.3g}" if ev_row is not None else ""})
             print(f"det solve_ivp {method} rtol={rtol:g} cpu={run.cpu:.3f} events cpu={evr.cpu:.3f} "
                   f"traj={e['trajectory_rad']:.2e} dur={e['duration_s']:.2e} size={e['size_rad']:.2e} "
                   f"ratio={ivp[-1]['ratio']:.3g} events ratio={ivp[-1]['events_ratio']:.3g}", flush=True)
@@ -383,16 +424,20 @@ def main() -> int:
         "solve_ivp's."),
         "",
         benchlib.md_table(["method", "rtol", "duration err (s)", "size err (rad)", "CPU, events (s)",
-                           "ours, events (s)", "events ratio", "trajectory err (rad)", "CPU, dense 100 Hz (s)",
-                           "ours, 100 Hz (s)", "trajectory ratio"],
+                           "ours, events (s)", "ours (scheme, dt s)", "events ratio", "RHS evals, events",
+                           "ours, RHS evals", "trajectory err (rad)", "CPU, dense 100 Hz (s)", "ours, 100 Hz (s)",
+                           "trajectory ratio"],
                           [[r["method"], r["rtol"], r["duration_err_s"], r["size_err_rad"], r["events_cpu_s"],
-                            r["ours_events_cpu_s"], r["events_ratio"], r["trajectory_err_rad"], r["cpu_s"],
-                            r["ours_cpu_s"], r["ratio"]] for r in det["solve_ivp"]]),
+                            r["ours_events_cpu_s"], r["ours_events_scheme"], r["events_ratio"],
+                            r["events_evaluations"], r["ours_events_evaluations"], r["trajectory_err_rad"],
+                            r["cpu_s"], r["ours_cpu_s"], r["ratio"]] for r in det["solve_ivp"]]),
         "",
         (f"Speed ratio at equal slip-duration and slip-size error (events): median {np.median(eratios):.3g}x, "
          f"range {min(eratios):.3g}-{max(eratios):.3g}x; >= 100x at "
          f"{_where_100x(det['solve_ivp'], 'events_ratio')}." if eratios
          else "Speed ratio on the slip events: not resolved (no comparable point)."),
+        "",
+        _evaluation_cause(det["solve_ivp"]),
         "",
         (f"Speed ratio at equal trajectory error (100 Hz samples on both sides): median {np.median(ratios):.3g}x, "
          f"range {min(ratios):.3g}-{max(ratios):.3g}x; >= 100x at {_where_100x(det['solve_ivp'], 'ratio')}."

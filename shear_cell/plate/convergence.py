@@ -80,6 +80,9 @@ class StickSlipRun:
         Sample times (s) and the plate angle there (rad).
     cpu : float
         Process CPU time of the integration (s).
+    evaluations : int
+        Right-hand-side evaluations (``solve_ivp``: its ``nfev`` summed over
+        the slips); -1 where they are not counted (the package's simulator).
     """
 
     t_detach: np.ndarray
@@ -89,6 +92,7 @@ class StickSlipRun:
     t: np.ndarray
     phi: np.ndarray
     cpu: float
+    evaluations: int = -1
 
     @property
     def durations(self) -> np.ndarray:
@@ -165,6 +169,7 @@ def reference_stick_slip(scene: Scene, t_end: float, *, landscape: Landscape | N
     stopped.direction = -1.0  # type: ignore[attr-defined]
 
     det_t, det_phi, stop_t, stop_phi = [], [], [], []
+    nfev = 0
     cpu0 = time.process_time()
     t, s, phi = 0.0, 0.0, 0.0
     while True:
@@ -178,6 +183,7 @@ def reference_stick_slip(scene: Scene, t_end: float, *, landscape: Landscape | N
                         events=stopped, dense_output=dense_output)
         if sol.status == -1:
             raise AnalysisError(f"reference solve_ivp failed at t = {t_det} s: {sol.message}")
+        nfev += int(sol.nfev)
         t_stop = float(sol.t[-1])
         m = (t_samples > t_det) & (t_samples <= t_stop)
         if dense_output and np.any(m):
@@ -192,7 +198,7 @@ def reference_stick_slip(scene: Scene, t_end: float, *, landscape: Landscape | N
         stop_phi.append(phi)
     cpu = time.process_time() - cpu0
     return StickSlipRun(np.array(det_t), np.array(stop_t), np.array(det_phi), np.array(stop_phi),
-                        t_samples, phi_samples, cpu)
+                        t_samples, phi_samples, cpu, nfev)
 
 
 def simulate_stick_slip(scene: Scene, t_end: float, *, seed: int = 0, scheme: SchemeName | None = None,
