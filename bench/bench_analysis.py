@@ -44,6 +44,22 @@ BENCH_PROTOCOL = 1
 FLAT_TOLERANCE = 0.10
 
 
+def _peak_rss_mb() -> float:
+    """Peak resident memory of this process image (MB): ``VmHWM`` where /proc has it, else ``ru_maxrss``.
+
+    ``ru_maxrss`` survives exec: a spawned child (fork, then exec) reports at
+    least the parent's resident memory at the fork, here the simulation's.
+    """
+    try:
+        with open("/proc/self/status") as f:
+            for line in f:
+                if line.startswith("VmHWM:"):
+                    return int(line.split()[1]) / 1024.0
+    except OSError:
+        pass
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
 def _analyse(path: str, correction: bool, queue: Any) -> None:
     """Child process: analyse ``path``, put (CPU s, wall s, peak RSS MB, samples, events, angle span rad,
     whether the bias correction ran, whether the block plan resolved)."""
@@ -55,7 +71,7 @@ def _analyse(path: str, correction: bool, queue: Any) -> None:
     c0, w0 = time.process_time(), time.perf_counter()
     res = analyze_bag(path, options=opts, simulate=simulate_encoder)
     cpu, wall = time.process_time() - c0, time.perf_counter() - w0
-    rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+    rss = _peak_rss_mb()
     queue.put((cpu, wall, rss, res.n_samples, len(res.events), res.record.angle_span,
                res.bias_correction is not None, res.plan.resolved))
 
@@ -65,7 +81,7 @@ def _baseline(queue: Any) -> None:
     from shear_cell.analysis.pipeline import analyze_bag  # noqa: F401
     from shear_cell.offline import simulate_encoder  # noqa: F401
 
-    queue.put(resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0)
+    queue.put(_peak_rss_mb())
 
 
 def _in_child(target: Any, *args: Any) -> Any:
@@ -162,8 +178,10 @@ def main(argv: list[str] | None = None) -> int:
                 f"{a['duration_s']:g} s bag; {both}). Step by step: {steps}. "
                 "What grows is kept per plate angle, not per sample (the module docstring of "
                 "`shear_cell/analysis/stages/record.py` lists the buffers and their bytes per rad; the 1 mrad "
-                "grid series alone are 40 B per grid step, 40 kB/rad), plus the bag reader's index of the MCAP "
-                "chunks (held while the samples are read).")
+                "grid series alone are 40 B per grid step, 40 kB/rad), and the stages' working arrays over the "
+                "whole angle grid (spectrum and autocorrelation FFTs, the likelihood fit); the bag reader's "
+                "index of the MCAP chunks (rosbags' records, ~1.1 kB per chunk) is freed when the samples are "
+                "read, before the stages' peak.")
     corr_text = (f" The bootstrap bias correction of the likelihood (one more simulation and analysis of a record "
                  f"of the same length) is timed on a {corr['duration_s']:g} s bag of "
                  f"`{corr['scene']}` ({corr['samples']} "
@@ -172,7 +190,8 @@ def main(argv: list[str] | None = None) -> int:
                  f"correction costs {corr['correction_cpu_s']:.1f} s." if corr else "")
     body = (f"`analyze_bag` on MCAP bags of the `{args.scene}` scene (1 kHz encoder among every recorded topic), "
             f"each in a fresh process, without the likelihood's bootstrap bias correction; CPU seconds "
-            f"(`time.process_time`) and peak resident memory (`ru_maxrss`; the imports alone take "
+            f"(`time.process_time`) and peak resident memory (`VmHWM` of the child's own process image: "
+            f"`ru_maxrss` would keep the parent's memory at the fork; the imports alone take "
             f"{base_rss:.0f} MB).{mem_text}{corr_text}\n\n{table}\n")
     ref = hour or b
     measured = (f"{ref['cpu_s']:.1f} s CPU for {ref['duration_s']:g} s ({ref['samples_per_cpu_s']:.3g} samples/s); "

@@ -13,12 +13,16 @@ and stationary points, and per-sample sums on short plate-angle "base
 blocks" (``BASE_BLOCK_STEPS`` grid steps; float32 cells of velocity bin x
 4 sums, about 19 MB per 1000 rad with 60 bins) that the bootstrap later
 merges into its blocks (the block length depends on the correlation angle,
-known only at the end). :meth:`Accumulator.finish` joins each series'
-per-chunk pieces into one array (no second copy later).
+known only at the end). Everything kept grows in memory maps of its own
+(:class:`_Column`), not in per-chunk pieces on the malloc heap, where it
+pinned the pages that each chunk's work freed (the heap grew with the
+record by about as much as what was kept), and needs no join at the end.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
+import mmap
 from dataclasses import dataclass
 
 import numpy as np
@@ -35,6 +39,8 @@ __all__ = ["BASE_BLOCK_STEPS", "Accumulator", "AngleSeries", "EstimatorOptions",
 
 #: per-sample sums are kept on plate-angle base blocks of this many grid steps
 BASE_BLOCK_STEPS = 50
+#: the array fields of SlipEvents, in the order of SlipEvents.from_columns
+_EVENT_FIELDS = tuple(f.name for f in dataclasses.fields(SlipEvents) if f.name != "velocity_threshold")
 
 
 @dataclass(frozen=True)
@@ -171,18 +177,54 @@ class BaseBlockSums:
         return self.origin + (np.arange(self.samples.size) + 0.5) * self.length
 
 
-def _cat(parts: list[np.ndarray]) -> np.ndarray:
-    """One array of the parts (the part itself when there is one: no copy)."""
-    if len(parts) == 1:
-        return parts[0]
-    return np.concatenate(parts) if parts else np.empty(0)
+#: a private anonymous map where the platform has the flags (a forked process then gets a copy, as with malloc)
+_PRIVATE = {"flags": mmap.MAP_PRIVATE | mmap.MAP_ANONYMOUS} if hasattr(mmap, "MAP_ANONYMOUS") else {}
 
 
-def _consolidate(parts: list[np.ndarray]) -> None:
-    """Replace the parts by their concatenation, in place (one copy alive at a time, not two)."""
-    whole = _cat(parts)
-    parts.clear()
-    parts.append(whole)
+class _Column:
+    """A 1-D array growing at its end, kept in an anonymous memory map of its own (not on the malloc heap).
+
+    The kept series grow by a few kB per chunk of samples while each chunk's
+    work allocates and frees MBs; appended as pieces on the heap they sat
+    between the freed blocks and held the heap's pages resident (about as
+    much again as the series, growing with the record). Here the array lives
+    in a memory map doubled when full (the old map is unmapped once copied;
+    pages never written take no memory) and :meth:`array` is a view of it:
+    no join at the end, no second copy.
+    """
+
+    def __init__(self, dtype: type[np.generic]) -> None:
+        self.dtype = np.dtype(dtype)
+        self.n = 0
+        self._buf = self._alloc(0)
+        self._view: np.ndarray | None = None
+
+    def _alloc(self, n: int) -> np.ndarray:
+        size = max(n * self.dtype.itemsize, mmap.PAGESIZE)
+        return np.frombuffer(mmap.mmap(-1, size, **_PRIVATE), dtype=self.dtype)
+
+    def extend(self, values: np.ndarray) -> None:
+        """Append ``values`` (cast to the column's dtype, as ``astype`` does)."""
+        need = self.n + values.size
+        if need > self._buf.size:
+            grown = self._alloc(max(need, 2 * self._buf.size))
+            grown[:self.n] = self._buf[:self.n]
+            self._buf = grown
+        self._buf[self.n:need] = values
+        self.n = need
+        self._view = None
+
+    def clear(self) -> None:
+        """Drop the values (the map is unmapped once no view of it is left)."""
+        self.n = 0
+        self._buf = self._alloc(0)
+        self._view = None
+
+    def array(self) -> np.ndarray:
+        """The values (the same view until the next :meth:`extend`)."""
+        if self._view is None:
+            self._view = self._buf[:self.n]
+        return self._view
 
 
 class _GrowingBlocks:
@@ -195,13 +237,27 @@ class _GrowingBlocks:
     float32 (half the bytes): counts stay exact (a chunk of more than
     2**24 samples keeps float64) and the sums of one chunk's velocities and
     torques round at 6e-8 relative, far below the scatter of the binned
-    means they form.
+    means they form. They are stored one after the other in a :class:`_Column`
+    per dtype (off the malloc heap, see there), with their place in small
+    index lists.
     """
 
     def __init__(self, cells: int, columns: int) -> None:
         self.cells, self.columns = cells, columns
-        self.pieces: list[tuple[int, np.ndarray]] = []
+        self._arenas = {np.dtype(np.float32): _Column(np.float32), np.dtype(np.float64): _Column(np.float64)}
+        self._index: list[tuple[int, int, int, np.dtype[np.floating]]] = []  # (first block, blocks, offset, dtype)
+        self._whole: np.ndarray | None = None   # the pieces added up by used()
         self.blocks = 0
+
+    @property
+    def pieces(self) -> list[tuple[int, np.ndarray]]:
+        """(first block, piece of shape (blocks, cells, columns)) of every add, in order."""
+        out = [(0, self._whole)] if self._whole is not None else []
+        size = self.cells * self.columns
+        for lo, nb, at, dtype in self._index:
+            flat = self._arenas[dtype].array()[at:at + nb * size]
+            out.append((lo, flat.reshape(nb, self.cells, self.columns)))
+        return out
 
     def add(self, block: np.ndarray, cell: np.ndarray, values: np.ndarray) -> None:
         """Add ``values`` (n, columns) at (block, cell) pairs (bincount per column, no python loop per item)."""
@@ -214,7 +270,9 @@ class _GrowingBlocks:
         piece = np.empty((hi - lo, self.cells, self.columns), dtype=np.float32 if exact else float)
         for c in range(self.columns):
             piece[:, :, c] = np.bincount(flat, values[:, c], minlength=size).reshape(hi - lo, self.cells)
-        self.pieces.append((lo, piece))
+        arena = self._arenas[piece.dtype]
+        self._index.append((lo, hi - lo, arena.n, piece.dtype))
+        arena.extend(piece.reshape(-1))
         self.blocks = max(self.blocks, hi)
 
     def used(self, n: int) -> np.ndarray:
@@ -224,7 +282,10 @@ class _GrowingBlocks:
             k = max(0, min(piece.shape[0], n - lo))
             out[lo:lo + k] += piece[:k]
         if self.blocks <= n:
-            self.pieces = [(0, out)]
+            self._whole = out
+            self._index.clear()
+            for arena in self._arenas.values():
+                arena.clear()
         return out
 
 
@@ -252,19 +313,17 @@ class Accumulator:
         self.grid = StreamingAngleResampler(opts.grid_step, 3)
         self.grid_step = float(opts.grid_step)
         self.fgrid = StreamingAngleResampler(friction_grid_step, 2) if friction_grid_step is not None else None
-        self.f_tau: list[np.ndarray] = []
-        self.f_v: list[np.ndarray] = []
+        # float32: 8 bytes a point instead of 16 (the likelihood grid is the densest per-angle buffer); its
+        # rounding (6e-8 relative) is far below the estimator noise the likelihood fits, which computes in float64
+        self.f_tau = _Column(np.float32)
+        self.f_v = _Column(np.float32)
         self.f_phi0 = math.nan
         self.vel = StreamingVelocityHistogram(threshold=self.thr)
         self.fric = BinnedMeans(friction_edges)
-        self.events: list[SlipEvents] = []
-        self.g_phi: list[np.ndarray] = []
-        self.g_tau: list[np.ndarray] = []
-        self.g_v: list[np.ndarray] = []
-        self.g_t: list[np.ndarray] = []
-        self.g_s: list[np.ndarray] = []
-        self.stat_tau: list[np.ndarray] = []
-        self.stat_phi: list[np.ndarray] = []
+        self.events = {f: _Column(np.float64) for f in _EVENT_FIELDS}
+        self.g_phi, self.g_tau, self.g_v, self.g_t, self.g_s = (_Column(np.float64) for _ in range(5))
+        self.stat_tau = _Column(np.float64)
+        self.stat_phi = _Column(np.float64)
         self._carry: tuple[float, float, bool, float, float] | None = None   # t, acc, moving, tau, phi
         self.base_len = BASE_BLOCK_STEPS * self.grid_step
         self.base_origin = math.nan
@@ -288,12 +347,8 @@ class Accumulator:
         self._consume(self.est.push(t, theta_d, phi))
 
     def finish(self) -> None:
-        """Flush the estimator's last samples and join the per-chunk pieces (one array per series, so that
-        :meth:`series` and :meth:`friction_grid` return them without a second copy)."""
+        """Flush the estimator's last samples (the series are kept whole as they grow: no join here)."""
         self._consume(self.est.flush())
-        for parts in (self.g_phi, self.g_tau, self.g_v, self.g_t, self.g_s, self.f_tau, self.f_v, self.stat_tau,
-                      self.stat_phi):
-            _consolidate(parts)
 
     def release_base_blocks(self) -> None:
         """Drop the per-base-block sums (once the friction and velocity stages have used them)."""
@@ -309,7 +364,9 @@ class Accumulator:
     def _consume(self, e: TorqueEstimate) -> None:
         if len(e) == 0:
             return
-        self.events.append(self.det.push(e.t, e.phi, e.v, e.tau))
+        ev = self.det.push(e.t, e.phi, e.v, e.tau)
+        for f, col in self.events.items():
+            col.extend(getattr(ev, f))
         self.vel.push(e.v)
         moving = self.det.moving
         prev = np.concatenate([[self._carry[2] if self._carry else False], moving[:-1]])
@@ -318,20 +375,17 @@ class Accumulator:
         self.fric.push(e.v[moving], e.tau[moving], run[moving])
         self._base_sums(e, moving)
         g = self.grid.push(e.phi, e.t, e.tau, e.v, e.stretch)
-        self.g_phi.append(g.phi)
-        self.g_tau.append(g.values[0])
-        self.g_v.append(g.values[1])
-        self.g_s.append(g.values[2])
-        self.g_t.append(g.t)
+        self.g_phi.extend(g.phi)
+        self.g_tau.extend(g.values[0])
+        self.g_v.extend(g.values[1])
+        self.g_s.extend(g.values[2])
+        self.g_t.extend(g.t)
         if self.fgrid is not None:
             fg = self.fgrid.push(e.phi, e.t, e.tau, e.v)
             if fg.phi.size and not math.isfinite(self.f_phi0):
                 self.f_phi0 = float(fg.phi[0])
-            # float32: 8 bytes a point instead of 16 (the likelihood grid is the densest per-angle buffer); its
-            # rounding (6e-8 relative) is far below the estimator noise the likelihood fits, which computes in
-            # float64
-            self.f_tau.append(fg.values[0].astype(np.float32))
-            self.f_v.append(fg.values[1].astype(np.float32))
+            self.f_tau.extend(fg.values[0])
+            self.f_v.extend(fg.values[1])
         self._stationary(e, moving)
 
     def _base_sums(self, e: TorqueEstimate, moving: np.ndarray) -> None:
@@ -356,8 +410,8 @@ class Accumulator:
             phi = np.concatenate([[c[4]], phi])
         i = np.flatnonzero((acc[:-1] * acc[1:] < 0) & moving[:-1] & moving[1:])
         f = acc[i] / (acc[i] - acc[i + 1])
-        self.stat_tau.append(tau[i] + f * (tau[i + 1] - tau[i]))
-        self.stat_phi.append(phi[i] + f * (phi[i + 1] - phi[i]))
+        self.stat_tau.extend(tau[i] + f * (tau[i + 1] - tau[i]))
+        self.stat_phi.extend(phi[i] + f * (phi[i + 1] - phi[i]))
         self._carry = (float(t[-1]), float(acc[-1]), bool(moving[-1]), float(tau[-1]), float(phi[-1]))
 
     # ---- results ------------------------------------------------------------------------------------------
@@ -369,20 +423,20 @@ class Accumulator:
 
     def series(self) -> AngleSeries:
         """The torque and velocity on the plate-angle grid."""
-        return AngleSeries(_cat(self.g_phi), _cat(self.g_tau), _cat(self.g_v), self.grid_step, _cat(self.g_t),
-                           _cat(self.g_s))
+        return AngleSeries(self.g_phi.array(), self.g_tau.array(), self.g_v.array(), self.grid_step,
+                           self.g_t.array(), self.g_s.array())
 
     def slip_events(self) -> SlipEvents:
         """Every completed slip event."""
-        return SlipEvents.concat(self.events, velocity_threshold=self.thr)
+        return SlipEvents.from_columns([self.events[f].array() for f in _EVENT_FIELDS], self.thr)
 
     def stationary(self) -> tuple[np.ndarray, np.ndarray]:
         """(plate angle rad, torque N m) at the stationary points of velocity while slipping."""
-        return _cat(self.stat_phi), _cat(self.stat_tau)
+        return self.stat_phi.array(), self.stat_tau.array()
 
     def friction_grid(self) -> tuple[np.ndarray, np.ndarray, float]:
         """(torque N m, velocity rad/s, angle of the first point rad) on the likelihood grid (float32 arrays)."""
-        return _cat(self.f_tau), _cat(self.f_v), self.f_phi0
+        return self.f_tau.array(), self.f_v.array(), self.f_phi0
 
     def binned(self, min_count: int) -> VelocityBins:
         """Velocity-binned mean torque of the slip samples (bins with >= ``min_count`` samples)."""
