@@ -591,11 +591,13 @@ def analyze_bag(path: str | Path, *, options: AnalysisOptions | None = None, enc
                                      "(duplicated messages?); give it with --set rate=1000")
             rate = 1.0 / dt
         i_m, i_p = _joint_columns(tuple(first.get("names", ())), joints, encoder_topic)
+        head = [first]   # handed over to gen(), so that the first chunk is not held for the whole analysis
+        del first
 
         def gen() -> Iterator[tuple[np.ndarray, np.ndarray, np.ndarray]]:
             # chain, not (first, *chunks): unpacking would decode the whole topic into memory before the first
             # chunk is analysed (memory growing with the bag's length)
-            for ch in itertools.chain((first,), chunks):
+            for ch in itertools.chain((head.pop(),), chunks):
                 yield ch["t"], ch["position"][:, i_m], ch["position"][:, i_p]
             # every sample read: close the bag now, not after the stages (the reader's index of the bag's
             # chunks grows with its length)
