@@ -13,6 +13,7 @@ import pytest
 
 from shear_cell.analysis.bootstrap import (
     CORRECTED,
+    EXACT_FIT_SD_RATIO,
     BootstrapCorrector,
     CorrectionRefusedError,
     FitRanges,
@@ -148,8 +149,9 @@ def test_iterated_correction_re_evaluates_the_bias_at_the_corrected_values() -> 
 
     def paired(values, fit_, duration, analyse):        # stands in for simulate + the two fits
         simulated.append(dict(values))
+        same = dict.fromkeys(values, 0.01)    # the exact fit as spread as the encoder fit: the paired correction
         return ({**values, "gamma": values["gamma"] * (1 + values["gamma"] - 0.4)}, dict(values),
-                dict.fromkeys(values, 0.01))
+                {"paired": same, "truth": same, "encoder": same})
 
     corr.paired_fits = paired
     bc = corr(_fit(hat), 100.0, analyse=None)
@@ -163,6 +165,33 @@ def test_iterated_correction_re_evaluates_the_bias_at_the_corrected_values() -> 
     assert bc.errors["tau0"] == pytest.approx(np.hypot(0.002, 0.01))
     with pytest.raises(ParameterError, match="bootstrap_iterations"):
         BootstrapCorrector(scene, 1, iterations=0, simulate=simulate_encoder)
+
+
+@pytest.mark.parametrize("truth_sd", [0.002, 0.02])
+def test_exact_data_bias_is_corrected_where_the_exact_fit_is_precise(truth_sd: float) -> None:
+    """The bootstrap fit is compared with the values it was simulated at (plain bootstrap: the likelihood's own
+    exact-data bias corrected too) where the exact fit's spread is at most EXACT_FIT_SD_RATIO of the encoder
+    fit's, else with the exact fit (paired); the correction's error is the encoder fit's spread or the paired one."""
+    scene = load_scene("recovery")
+    hat = {"tau0": 0.2, "gamma": 0.5, "omega0": 0.01, "D": 4e-4, "a": 2.0}
+    corr = BootstrapCorrector(scene, seed=3, simulate=simulate_encoder)
+    enc = {**hat, "gamma": 0.55}            # the encoder chain: +10 %
+    exact = {**hat, "gamma": 0.51}          # the likelihood on exact data: +2 %
+
+    def paired(values, fit_, duration, analyse):
+        return (dict(enc), dict(exact), {"paired": dict.fromkeys(values, 0.015),
+                                         "truth": dict.fromkeys(values, truth_sd),
+                                         "encoder": dict.fromkeys(values, 0.02)})
+
+    corr.paired_fits = paired
+    bc = corr(_fit(hat), 100.0, analyse=None)
+    full = truth_sd <= EXACT_FIT_SD_RATIO * 0.02
+    assert ("gamma" in bc.full) is full and set(bc.full) == (set(CORRECTED) if full else set())
+    reference = 0.5 if full else 0.51
+    assert bc.corrected["gamma"] == pytest.approx(0.5 * reference / 0.55)
+    assert bc.bias["gamma"] == pytest.approx(0.55 / reference - 1)
+    assert bc.correction_sd["gamma"] == (0.02 if full else 0.015)
+    assert bc.simulated == hat
 
 
 def test_correction_error_vanishes_for_identical_fits_and_grows_with_the_estimator_noise() -> None:

@@ -21,13 +21,21 @@ bootstrap difference theta_enc - theta_hat carries it in full). Subtracting it:
     theta_corrected = theta_hat - (theta_enc - theta_true)          (tau0)
     theta_corrected = theta_hat * theta_true / theta_enc           (gamma, omega0, D, a: > 0, corrected in log)
 
-What is not corrected is the likelihood's own bias on exact data. The
-correction has its own statistical error (one bootstrap record): the two
-fits' block influences on the same plate-angle blocks
+The paired difference leaves the likelihood's own bias on exact data
+(measured on ``recovery``: gamma +0.8 %, D -2.4 %). Where the exact fit is
+precise -- its spread at most ``EXACT_FIT_SD_RATIO`` of the encoder fit's
+on the bootstrap record (gamma and D there; not a, whose error is the
+landscape's own) -- that bias is corrected too, with the plain bootstrap
+difference against the simulated values (``theta_enc - values``) for
+that parameter (:attr:`BiasCorrection.full`): its error is then the
+encoder fit's spread, which includes the exact fit's. The correction has
+its own statistical error (one bootstrap record): the fits' block
+influences on the same plate-angle blocks
 (:func:`~shear_cell.analysis.friction_fit.block_influence`, blocks of
-``BLOCK_CORRELATION_ANGLES`` / a) give the covariance of their difference,
-which is added to the data fit's errors (rescaled with the corrected value)
-in :meth:`BiasCorrection.combine`.
+``BLOCK_CORRELATION_ANGLES`` / a) give the spread of their difference
+(paired) or of the encoder fit alone (full), which is added to the data
+fit's errors (rescaled with the corrected value) in
+:meth:`BiasCorrection.combine`.
 
 Before anything is simulated, the values to simulate are checked against
 physical ranges derived from the record they were fitted to
@@ -61,10 +69,10 @@ from shear_cell.estimator.resample import StreamingAngleResampler
 from shear_cell.scenes import validate_scene
 from shear_cell.scenes.spec import Scene
 
-__all__ = ["CORRECTED", "DEPTH_FACTOR", "MAX_BIAS_FACTOR", "MAX_LANDSCAPE_TO_TORQUE_STD", "MAX_TAU0_BIAS",
-           "MIN_FIT_CORRELATION_ANGLES", "Analyse", "BiasCorrection", "BootstrapCorrector", "CorrectionOptions",
-           "CorrectionRefusedError", "FitRanges", "GridFit", "Simulate", "bootstrap_seed", "correct", "correction_sd",
-           "corrector_for", "fitted_scene"]
+__all__ = ["CORRECTED", "DEPTH_FACTOR", "EXACT_FIT_SD_RATIO", "MAX_BIAS_FACTOR", "MAX_LANDSCAPE_TO_TORQUE_STD",
+           "MAX_TAU0_BIAS", "MIN_FIT_CORRELATION_ANGLES", "Analyse", "BiasCorrection", "BootstrapCorrector",
+           "CorrectionOptions", "CorrectionRefusedError", "FitRanges", "GridFit", "Simulate", "bootstrap_seed",
+           "correct", "correction_sd", "correction_spreads", "corrector_for", "exact_bias_corrected", "fitted_scene"]
 
 
 class _Truth(Protocol):
@@ -115,6 +123,9 @@ CORRECTED: dict[str, bool] = {"tau0": False, "gamma": True, "omega0": True, "D":
 #: estimator's real biases are ~10 %; a on a short record scatters by tens of %).
 MAX_BIAS_FACTOR = 3.0
 MAX_TAU0_BIAS = 0.5
+#: the likelihood's exact-data bias of a parameter is corrected too (plain bootstrap) where the exact fit's spread on
+#: the bootstrap record is at most this fraction of the encoder fit's (the exact fit's error then adds little)
+EXACT_FIT_SD_RATIO = 0.5
 #: the correction's error: blocks of this many correlation angles 1/a of the bootstrap record, at most MAX_BLOCKS
 BLOCK_CORRELATION_ANGLES = 5.0
 MAX_BLOCKS = 100
@@ -265,14 +276,21 @@ class BiasCorrection:
     errors : dict
         Standard errors of the corrected values (the data fit's and the correction's, :meth:`combine`).
     correction_sd : dict
-        Standard deviation of the paired difference theta_enc vs theta_true
-        (tau0: N m; the others: of its log).
+        Standard deviation of the correction (tau0: N m; the others: of its
+        log): of the paired difference theta_enc vs theta_true, or, for the
+        parameters in ``full``, of theta_enc alone.
     factor : float
         Bootstrap record length / data record length.
     duration : float
         Simulated bootstrap time (s).
     seed : int
         Seed of the bootstrap run (landscape and encoder jitter).
+    full : tuple of str
+        Parameters whose likelihood bias on exact data is corrected too
+        (``theta_enc`` against the simulated values instead of ``theta_true``;
+        see the module docstring).
+    simulated : dict
+        The values the bootstrap record was simulated at.
     """
 
     fitted: dict[str, float]
@@ -284,6 +302,8 @@ class BiasCorrection:
     duration: float
     seed: int
     correction_sd: dict[str, float] = field(default_factory=dict)
+    full: tuple[str, ...] = ()
+    simulated: dict[str, float] = field(default_factory=dict)
 
     def combine(self, errors: dict[str, float]) -> dict[str, float]:
         """Errors of the corrected values from the data fit's ``errors``: rescaled with the correction and
@@ -301,9 +321,11 @@ class BiasCorrection:
 
     @property
     def bias(self) -> dict[str, float]:
-        """The estimator's bias: theta_enc / theta_true - 1 (positive parameters), theta_enc - theta_true (tau0)."""
-        b, t = self.bootstrap, self.bootstrap_truth
-        return {k: (b[k] - t[k]) if not log else b[k] / t[k] - 1.0 for k, log in CORRECTED.items()}
+        """The bias corrected: theta_enc / reference - 1 (positive parameters), theta_enc - reference (tau0);
+        the reference is theta_true, or the simulated value for the parameters in ``full``."""
+        b = self.bootstrap
+        ref = {k: self.simulated[k] if k in self.full else self.bootstrap_truth[k] for k in CORRECTED}
+        return {k: (b[k] - ref[k]) if not log else b[k] / ref[k] - 1.0 for k, log in CORRECTED.items()}
 
 
 def bootstrap_seed(data_seed: int | None, requested: int | None = None) -> int:
@@ -365,25 +387,31 @@ def fitted_scene(scene: Scene, values: dict[str, float]) -> Scene:
 
 
 def correct(fitted: dict[str, float], boot: dict[str, float], truth: dict[str, float],
-            errors: dict[str, float]) -> tuple[dict[str, float], dict[str, float]]:
-    """Subtract the paired bias ``boot - truth`` from ``fitted``; returns (corrected values, the data fit's
-    standard errors rescaled with them; :meth:`BiasCorrection.combine` adds the correction's own error)."""
+            errors: dict[str, float], *, simulated: dict[str, float] | None = None,
+            full: tuple[str, ...] = ()) -> tuple[dict[str, float], dict[str, float]]:
+    """Subtract the paired bias ``boot - truth`` from ``fitted`` (for the parameters in ``full``: the bias
+    ``boot - simulated``); returns (corrected values, the data fit's standard errors rescaled with them;
+    :meth:`BiasCorrection.combine` adds the correction's own error)."""
+    if full and simulated is None:
+        raise ValueError("correct: full correction of " + ", ".join(full) + " needs the simulated values")
     out, err = {}, {}
     for k, log in CORRECTED.items():
-        th, tb, tt = float(fitted[k]), float(boot[k]), float(truth[k])
+        ref = simulated if k in full and simulated is not None else truth
+        th, tb, tt = float(fitted[k]), float(boot[k]), float(ref[k])
+        name = "simulated" if k in full else "truth"
         if log:
             if not (th > 0 and tb > 0 and tt > 0):
                 raise AnalysisError(f"bootstrap: {k} fitted {th:.4g}, bootstrap {tb:.4g} (encoder) and "
-                                    f"{tt:.4g} (truth): not all > 0")
+                                    f"{tt:.4g} ({name}): not all > 0")
             if not 1 / MAX_BIAS_FACTOR <= tb / tt <= MAX_BIAS_FACTOR:
-                raise AnalysisError(f"bootstrap: {k} bias factor {tb / tt:.4g} (encoder {tb:.4g} / truth "
+                raise AnalysisError(f"bootstrap: {k} bias factor {tb / tt:.4g} (encoder {tb:.4g} / {name} "
                                     f"{tt:.4g}) outside [1/{MAX_BIAS_FACTOR}, {MAX_BIAS_FACTOR}]: a degenerate "
                                     "bootstrap fit, not a bias")
             out[k] = th * tt / tb
             err[k] = float(errors.get(k, math.nan)) * out[k] / th
         else:
             if not abs(tb - tt) <= MAX_TAU0_BIAS * abs(th):
-                raise AnalysisError(f"bootstrap: {k} bias {tb - tt:.4g} (encoder {tb:.4g} - truth {tt:.4g}) "
+                raise AnalysisError(f"bootstrap: {k} bias {tb - tt:.4g} (encoder {tb:.4g} - {name} {tt:.4g}) "
                                     f"beyond {MAX_TAU0_BIAS:.0%} of the fit {th:.4g}: a degenerate "
                                     "bootstrap fit, not a bias")
             out[k] = th - (tb - tt)
@@ -424,9 +452,9 @@ class BootstrapCorrector:
         self.simulate = simulate
 
     def paired_fits(self, values: dict[str, float], fit: LikelihoodFit, duration: float, analyse: Analyse
-                    ) -> tuple[dict[str, float], dict[str, float], dict[str, float]]:
+                    ) -> tuple[dict[str, float], dict[str, float], dict[str, dict[str, float]]]:
         """Simulate the scene at ``values`` for ``duration`` s; return the encoder fit's and the ground-truth
-        fit's values and the standard deviation of their difference (:func:`correction_sd`)."""
+        fit's values and the spreads of their difference and of each fit (:func:`correction_spreads`)."""
         scene = fitted_scene(self.scene, values)
         grid = StreamingAngleResampler(fit.step, 2)
         true_phi: list[np.ndarray] = []
@@ -449,8 +477,8 @@ class BootstrapCorrector:
         truth = fit_friction_likelihood(ttau, tv, step=fit.step, inertia=scene.plate.inertia,
                                         velocity_threshold=fit.velocity_threshold, start=values, noise=False,
                                         errors=False)
-        sd = correction_sd(star, GridFit(truth, ttau, tv, float(tphi[0]) if tphi.size else 0.0),
-                           inertia=scene.plate.inertia)
+        sd = correction_spreads(star, GridFit(truth, ttau, tv, float(tphi[0]) if tphi.size else 0.0),
+                                inertia=scene.plate.inertia)
         return ({k: float(getattr(star.fit, k)) for k in CORRECTED}, {k: float(getattr(truth, k)) for k in CORRECTED},
                 sd)
 
@@ -478,30 +506,37 @@ class BootstrapCorrector:
             bad = ranges.violations(current) if ranges is not None else {}
             if bad:
                 raise CorrectionRefusedError(bad)
-            boot, true, sd = self.paired_fits(current, fit, boot_duration, analyse)
-            corrected, errors = correct(fitted, boot, true, fit.errors)
+            simulated = current
+            boot, true, spreads = self.paired_fits(current, fit, boot_duration, analyse)
+            full = exact_bias_corrected(spreads)
+            corrected, errors = correct(fitted, boot, true, fit.errors, simulated=simulated, full=full)
             current = corrected
-        bc = BiasCorrection(fitted, boot, true, corrected, errors, self.factor, boot_duration, self.seed, sd)
+        sd = {k: spreads["encoder" if k in full else "paired"][k] for k in CORRECTED}
+        bc = BiasCorrection(fitted, boot, true, corrected, errors, self.factor, boot_duration, self.seed, sd, full,
+                            dict(simulated))
         return replace(bc, errors=bc.combine(fit.errors))
 
 
-def correction_sd(enc: GridFit, truth: GridFit, *, inertia: float) -> dict[str, float]:
-    """Standard deviation of the paired difference enc - truth of the corrected parameters.
+def correction_spreads(enc: GridFit, truth: GridFit, *, inertia: float) -> dict[str, dict[str, float]]:
+    """Spreads of the corrected parameters on the bootstrap record: of the paired difference enc - truth
+    (``paired``), of the ground-truth fit alone (``truth``) and of the encoder fit alone (``encoder``).
 
     Both fits see the same bootstrap record: their influences on the same
     plate-angle blocks (:func:`~shear_cell.analysis.friction_fit.block_influence`;
     blocks of ``BLOCK_CORRELATION_ANGLES`` / a, at most ``MAX_BLOCKS``)
     differ by the estimator's error alone; the spread of that difference
-    over the blocks is the correction's error. tau0 in N m, the others of
-    the log of the parameter. NaNs when fewer than 2 blocks fit, or a
-    Hessian is singular.
+    over the blocks is the paired correction's error, the spread of one
+    fit's influences that fit's own error. tau0 in N m, the others of the
+    log of the parameter. NaNs when fewer than 2 blocks fit, or a Hessian
+    is singular.
     """
     nan = dict.fromkeys(CORRECTED, math.nan)
+    out = {"paired": dict(nan), "truth": dict(nan), "encoder": dict(nan)}
     step = enc.fit.step
     span = enc.fit.angle_span
     k = int(min(MAX_BLOCKS, span * enc.fit.a / BLOCK_CORRELATION_ANGLES)) if enc.fit.a > 0 else 0
     if k < 2 or enc.tau.size < 2 or truth.tau.size < 2:
-        return nan
+        return out
     length = span / k
 
     def blocks(g: GridFit) -> np.ndarray:
@@ -513,13 +548,29 @@ def correction_sd(enc: GridFit, truth: GridFit, *, inertia: float) -> dict[str, 
         ie = block_influence(enc.fit, enc.tau, enc.v, inertia=inertia, block_index=blocks(enc), noise=True)
         it = block_influence(truth.fit, truth.tau, truth.v, inertia=inertia, block_index=blocks(truth), noise=False)
     except np.linalg.LinAlgError:
-        return nan
+        return out
     m = min(ie.shape[0], it.shape[0])
-    d = ie[:m, :5] - it[:m, :5]
-    d = d - d.mean(axis=0)
-    var = np.sum(d * d, axis=0) * (m / max(m - 1, 1))
-    sd = np.sqrt(var)
-    # coordinates: tau0, gamma, ln omega0, ln a, ln D; gamma is corrected in log: d ln gamma = d gamma / gamma
     g = enc.fit.gamma
-    return {"tau0": float(sd[0]), "gamma": float(sd[1] / g) if g > 0 else math.nan, "omega0": float(sd[2]),
-            "a": float(sd[3]), "D": float(sd[4])}
+
+    def spread(d: np.ndarray) -> dict[str, float]:
+        d = d - d.mean(axis=0)
+        sd = np.sqrt(np.sum(d * d, axis=0) * (m / max(m - 1, 1)))
+        # coordinates: tau0, gamma, ln omega0, ln a, ln D; gamma is corrected in log: d ln gamma = d gamma / gamma
+        return {"tau0": float(sd[0]), "gamma": float(sd[1] / g) if g > 0 else math.nan, "omega0": float(sd[2]),
+                "a": float(sd[3]), "D": float(sd[4])}
+
+    return {"paired": spread(ie[:m, :5] - it[:m, :5]), "truth": spread(it[:m, :5]), "encoder": spread(ie[:m, :5])}
+
+
+def correction_sd(enc: GridFit, truth: GridFit, *, inertia: float) -> dict[str, float]:
+    """Standard deviation of the paired difference enc - truth of the corrected parameters
+    (``correction_spreads(...)["paired"]``)."""
+    return correction_spreads(enc, truth, inertia=inertia)["paired"]
+
+
+def exact_bias_corrected(spreads: dict[str, dict[str, float]]) -> tuple[str, ...]:
+    """The parameters whose exact-data bias is corrected too: those whose ground-truth fit's spread is at most
+    ``EXACT_FIT_SD_RATIO`` of the encoder fit's on the bootstrap record (none when a spread is not finite)."""
+    return tuple(k for k in CORRECTED
+                 if math.isfinite(spreads["truth"][k]) and math.isfinite(spreads["encoder"][k])
+                 and spreads["truth"][k] <= EXACT_FIT_SD_RATIO * spreads["encoder"][k])

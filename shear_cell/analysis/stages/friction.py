@@ -331,6 +331,10 @@ class FrictionResult:
             out[f"friction.likelihood.uncorrected.{k}"] = (bc.fitted[k] if bc else est.value) if on else nan
             out[f"friction.likelihood.bootstrap.{k}"] = bc.bootstrap[k] if bc and on else nan
             out[f"friction.likelihood.bootstrap_truth.{k}"] = bc.bootstrap_truth[k] if bc and on else nan
+            # what the bootstrap fit is compared with: the same record's ground-truth fit (paired), or the values it
+            # was simulated at (the likelihood's exact-data bias corrected too)
+            out[f"friction.likelihood.bootstrap_reference.{k}"] = (
+                ("simulated" if k in bc.full else "truth") if bc and on else None)
         return out
 
 
