@@ -984,7 +984,7 @@ def _all_entries(flat: Mapping[str, Any]) -> str:
                 text = format_estimate(estimate(flat, k), _unit(k))
         else:
             v = flat[k]
-            text = _g(v, 6) if isinstance(v, float) else str(v)
+            text = "n/a" if v is None else (_g(v, 6) if isinstance(v, float) else str(v))   # null: n/a, not None
         rows.append((k, text))
     return ("<details><summary>All results.json entries</summary>"
             + table_html(Table("", ("key", "value"), tuple(rows))) + "</details>")
