@@ -12,6 +12,7 @@ import shear_cell.analysis.stages.record as record_stage
 from shear_cell.analysis.options import AnalysisOptions
 from shear_cell.analysis.pipeline import _accumulator, analyze_arrays
 from shear_cell.analysis.stages.landscape import replicate_autocovariances
+from shear_cell.analysis.stages.record import Accumulator, _Column
 from shear_cell.analysis.uncertainty import lag_sums, plan_blocks
 
 
@@ -180,3 +181,76 @@ def test_correlation_lag_sums_cut_to_the_sum_variable_give_the_same_sum_variable
     for k, v in full.items():
         if isinstance(v, list) and v and isinstance(v[0], float):
             np.testing.assert_allclose(fresh[k], v, rtol=1e-9, equal_nan=True)
+
+
+def test_column_equals_the_joined_pieces_through_its_growth() -> None:
+    rng = np.random.default_rng(2)
+    pieces = [rng.standard_normal(int(k)) for k in rng.integers(0, 3000, 60)]
+    f64, f32 = _Column(np.float64), _Column(np.float32)
+    views = []
+    for p in pieces:
+        f64.extend(p)
+        f32.extend(p)
+        views.append(f64.array())
+    whole = np.concatenate(pieces)
+    assert whole.size > 10 * 4096  # grown (doubled) several times past its first page
+    assert f64.array().dtype == np.float64 and np.array_equal(f64.array(), whole)
+    assert f32.array().dtype == np.float32 and np.array_equal(f32.array(), whole.astype(np.float32))
+    assert f64.array() is f64.array()                   # one view until the next extend
+    ends = np.cumsum([p.size for p in pieces])
+    for view, end in zip(views, ends, strict=True):     # views taken before a growth keep their values
+        assert np.array_equal(view, whole[:end])
+    f64.clear()
+    assert f64.array().size == 0 and np.array_equal(views[-1], whole)
+
+
+def _fed(t: np.ndarray, th: np.ndarray, ph: np.ndarray, chunk: int) -> Accumulator:
+    acc = _accumulator(0.36, 0.01, 1000.0, 0.005, AnalysisOptions(velocity_threshold=0.005))
+    for i in range(0, t.size, chunk):
+        acc.push(t[i:i + chunk], th[i:i + chunk], ph[i:i + chunk])
+    acc.finish()
+    return acc
+
+
+def test_kept_series_events_and_grids_equal_a_single_pass() -> None:
+    """Fed in chunks of 7001 samples, every kept array equals that of the whole record pushed at once."""
+    t, th, ph = _encoder(4, 60_000)
+    whole, chunked = _fed(t, th, ph, t.size), _fed(t, th, ph, 7_001)
+    a, b = whole.series(), chunked.series()
+    assert len(a) > 1000
+    for name in ("phi", "t", "tau", "v", "stretch"):
+        assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    ea, eb = whole.slip_events(), chunked.slip_events()
+    assert len(ea) > 5 and len(ea) == len(eb)
+    for name in ("t_start", "duration", "size", "torque_drop", "peak_velocity", "phi_start", "tau_start", "tau_end"):
+        x, y = getattr(ea, name), getattr(eb, name)
+        assert x.dtype == y.dtype == np.float64 and np.array_equal(x, y), name
+    assert ea.velocity_threshold == eb.velocity_threshold == 0.005
+    for x, y in zip(whole.stationary(), chunked.stationary(), strict=True):
+        assert x.size > 0 and np.array_equal(x, y)
+    fa, fb = whole.friction_grid(), chunked.friction_grid()
+    assert fa[0].dtype == np.float32 and np.array_equal(fa[0], fb[0]) and np.array_equal(fa[1], fb[1])
+    assert fa[2] == fb[2]
+
+
+@pytest.mark.parametrize("chunk", [5_000])
+def test_what_is_kept_does_not_grow_the_malloc_heap(chunk: int) -> None:
+    """The kept arrays grow with the record in memory maps: the memory malloc holds for the accumulator
+    (traced by tracemalloc) grows by a small fraction of what it keeps."""
+    t, th, ph = _encoder(7, 400_000)
+    sizes = {}
+    for n in (40_000, 400_000):
+        tracemalloc.start()
+        try:
+            acc = _fed(t[:n], th[:n], ph[:n], chunk)
+            traced = tracemalloc.get_traced_memory()[0]
+        finally:
+            tracemalloc.stop()
+        s = acc.series()
+        kept = sum(x.nbytes for x in (s.phi, s.t, s.tau, s.v, s.stretch, *acc.friction_grid()[:2],
+                                      *acc.stationary()))
+        kept += sum(p.nbytes for _, p in acc._binned.pieces)
+        sizes[n] = (traced, kept)
+    (t_short, k_short), (t_long, k_long) = sizes[40_000], sizes[400_000]
+    assert k_long - k_short > 500_000                       # the kept arrays grew by most of an MB
+    assert t_long - t_short < 0.1 * (k_long - k_short), sizes
