@@ -31,7 +31,6 @@ import argparse
 import itertools
 import json
 import multiprocessing as mp
-import resource
 import tempfile
 import time
 from pathlib import Path
@@ -42,22 +41,6 @@ import benchlib
 BENCH_PROTOCOL = 1
 #: memory is flat when the longest bag's resident memory over the imports is within this fraction of the 1 h bag's
 FLAT_TOLERANCE = 0.10
-
-
-def _peak_rss_mb() -> float:
-    """Peak resident memory of this process image (MB): ``VmHWM`` where /proc has it, else ``ru_maxrss``.
-
-    ``ru_maxrss`` survives exec: a spawned child (fork, then exec) reports at
-    least the parent's resident memory at the fork, here the simulation's.
-    """
-    try:
-        with open("/proc/self/status") as f:
-            for line in f:
-                if line.startswith("VmHWM:"):
-                    return int(line.split()[1]) / 1024.0
-    except OSError:
-        pass
-    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
 
 
 def _analyse(path: str, correction: bool, queue: Any) -> None:
@@ -71,7 +54,7 @@ def _analyse(path: str, correction: bool, queue: Any) -> None:
     c0, w0 = time.process_time(), time.perf_counter()
     res = analyze_bag(path, options=opts, simulate=simulate_encoder)
     cpu, wall = time.process_time() - c0, time.perf_counter() - w0
-    rss = _peak_rss_mb()
+    rss = benchlib.peak_rss_mb()
     queue.put((cpu, wall, rss, res.n_samples, len(res.events), res.record.angle_span,
                res.bias_correction is not None, res.plan.resolved))
 
@@ -81,7 +64,7 @@ def _baseline(queue: Any) -> None:
     from shear_cell.analysis.pipeline import analyze_bag  # noqa: F401
     from shear_cell.offline import simulate_encoder  # noqa: F401
 
-    queue.put(_peak_rss_mb())
+    queue.put(benchlib.peak_rss_mb())
 
 
 def _in_child(target: Any, *args: Any) -> Any:

@@ -20,6 +20,7 @@ from __future__ import annotations
 import argparse
 import json
 import math
+import resource
 import shlex
 import sys
 from collections.abc import Iterable, Sequence
@@ -194,12 +195,29 @@ def node_pids(parent: int, names: Sequence[str]) -> dict[str, int]:
     return out
 
 
-def rss_mb(pid: int) -> float | None:
-    """Resident memory (VmRSS) of a process in MB (2**20 bytes); None when it is gone."""
+def _status_mb(pid: int | str, key: str) -> float | None:
+    """Field ``key`` (kB) of /proc/PID/status in MB (2**20 bytes); None when the process or the field is gone."""
     try:
         for line in Path(f"/proc/{pid}/status").read_text().splitlines():
-            if line.startswith("VmRSS:"):
+            if line.startswith(key + ":"):
                 return int(line.split()[1]) / 1024.0
     except (OSError, ValueError):
         return None
     return None
+
+
+def rss_mb(pid: int) -> float | None:
+    """Resident memory (VmRSS) of a process in MB (2**20 bytes); None when it is gone."""
+    return _status_mb(pid, "VmRSS")
+
+
+def peak_rss_mb() -> float:
+    """Peak resident memory of this process image in MB: ``VmHWM`` where /proc has it, else ``ru_maxrss``.
+
+    ``ru_maxrss`` survives exec: a spawned child (fork, then exec) reports at
+    least the parent's resident memory at the fork.
+    """
+    peak = _status_mb("self", "VmHWM")
+    if peak is not None:
+        return peak
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
