@@ -20,7 +20,7 @@ from shear_cell.analysis.bootstrap import (
     GridFit,
     bootstrap_seed,
     correct,
-    correction_sd,
+    correction_spreads,
     fitted_scene,
 )
 from shear_cell.analysis.friction_fit import LikelihoodFit
@@ -209,8 +209,10 @@ def test_correction_error_vanishes_for_identical_fits_and_grows_with_the_estimat
     kw = {"step": h, "inertia": 0.0, "velocity_threshold": 1e-3, "errors": False}
     exact = GridFit(fit_friction_likelihood(tau, v, noise=False, **kw), tau, v, 0.0)
     tiny = tau + 1e-5 * rng.standard_normal(n)     # (a noise of exactly 0 is the noise fit's bound)
-    same = correction_sd(GridFit(fit_friction_likelihood(tiny, v, **kw), tiny, v, 0.0), exact, inertia=0.0)
-    other = correction_sd(GridFit(fit_friction_likelihood(noisy, v, **kw), noisy, v, 0.0), exact, inertia=0.0)
+    same = correction_spreads(GridFit(fit_friction_likelihood(tiny, v, **kw), tiny, v, 0.0), exact,
+                              inertia=0.0)["paired"]
+    other = correction_spreads(GridFit(fit_friction_likelihood(noisy, v, **kw), noisy, v, 0.0), exact,
+                               inertia=0.0)["paired"]
     for k in CORRECTED:
         assert other[k] > 0 and np.isfinite(other[k]), k
         assert same[k] < 0.2 * other[k], (k, same[k], other[k])

@@ -72,7 +72,7 @@ from shear_cell.scenes.spec import Scene
 __all__ = ["CORRECTED", "DEPTH_FACTOR", "EXACT_FIT_SD_RATIO", "MAX_BIAS_FACTOR", "MAX_LANDSCAPE_TO_TORQUE_STD",
            "MAX_TAU0_BIAS", "MIN_FIT_CORRELATION_ANGLES", "Analyse", "BiasCorrection", "BootstrapCorrector",
            "CorrectionOptions", "CorrectionRefusedError", "FitRanges", "GridFit", "Simulate", "bootstrap_seed",
-           "correct", "correction_sd", "correction_spreads", "corrector_for", "exact_bias_corrected", "fitted_scene"]
+           "correct", "correction_spreads", "corrector_for", "exact_bias_corrected", "fitted_scene"]
 
 
 class _Truth(Protocol):
@@ -560,12 +560,6 @@ def correction_spreads(enc: GridFit, truth: GridFit, *, inertia: float) -> dict[
                 "a": float(sd[3]), "D": float(sd[4])}
 
     return {"paired": spread(ie[:m, :5] - it[:m, :5]), "truth": spread(it[:m, :5]), "encoder": spread(ie[:m, :5])}
-
-
-def correction_sd(enc: GridFit, truth: GridFit, *, inertia: float) -> dict[str, float]:
-    """Standard deviation of the paired difference enc - truth of the corrected parameters
-    (``correction_spreads(...)["paired"]``)."""
-    return correction_spreads(enc, truth, inertia=inertia)["paired"]
 
 
 def exact_bias_corrected(spreads: dict[str, dict[str, float]]) -> tuple[str, ...]:
