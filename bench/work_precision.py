@@ -71,10 +71,10 @@ def _slope(x: list[float], y: list[float]) -> float:
     return float(np.polyfit(np.log([p[0] for p in pts]), np.log([p[1] for p in pts]), 1)[0])
 
 
-def _best_cost_at(rows: list[dict], key: str, err: float) -> float:
-    """Cheapest CPU time of our runs whose ``key`` error is <= err (nan if none)."""
-    ok = [r["cpu_s"] for r in rows if r[key] <= err]
-    return min(ok) if ok else math.nan
+def _cheapest(rows: list[dict], cost: str, bounds: dict[str, float]) -> dict | None:
+    """The row of least ``cost`` among those with every ``bounds`` key <= its bound, or None."""
+    ok = [r for r in rows if all(r[k] <= b for k, b in bounds.items())]
+    return min(ok, key=lambda r: r[cost]) if ok else None
 
 
 def ivp_events(scene: Scene, t_end: float, *, landscape: Callable[[float], float] | None = None,
@@ -102,12 +102,6 @@ def events_only(scene: Scene, t_end: float, *, seed: int = 0, scheme: SchemeName
 def _same_slips(a: StickSlipRun, b: StickSlipRun) -> bool:
     """Bitwise-equal slip records (times and angles of every detachment and stop)."""
     return all(np.array_equal(getattr(a, k), getattr(b, k)) for k in ("t_detach", "t_stop", "phi_detach", "phi_stop"))
-
-
-def _best_events_row(rows: list[dict], dur: float, size: float) -> dict | None:
-    """The cheapest (events-only CPU) of our runs with duration AND size errors <= (dur, size), or None."""
-    ok = [r for r in rows if r["duration_err_s"] <= dur and r["size_err_rad"] <= size]
-    return min(ok, key=lambda r: r["events_cpu_s"]) if ok else None
 
 
 def _evaluation_cause(ivp: list[dict]) -> str:
@@ -203,8 +197,10 @@ def deterministic(smoke: bool) -> dict:
             if not _same_slips(run, evr):
                 raise AnalysisError(f"solve_ivp {method} rtol={rtol}: slips differ without dense output")
             e = stick_slip_errors(run, ref)
-            best = _best_cost_at(rows, "trajectory_err_rad", e["trajectory_rad"])
-            ev_row = _best_events_row(rows, e["duration_s"], e["size_rad"])
+            traj_row = _cheapest(rows, "cpu_s", {"trajectory_err_rad": e["trajectory_rad"]})
+            best = traj_row["cpu_s"] if traj_row is not None else math.nan
+            # the slip events: the cheapest events-only run with its duration AND size errors at most solve_ivp's
+            ev_row = _cheapest(rows, "events_cpu_s", {"duration_err_s": e["duration_s"], "size_err_rad": e["size_rad"]})
             best_ev = ev_row["events_cpu_s"] if ev_row is not None else math.nan
             ivp.append({"method": method, "rtol": rtol, "cpu_s": run.cpu, "events_cpu_s": evr.cpu,
                         "trajectory_err_rad": e["trajectory_rad"], "duration_err_s": e["duration_s"],
@@ -367,10 +363,9 @@ def _recommend(sto: dict) -> tuple[dict | None, str]:
     floor = sto["noise_floor"]
     keys = ("rate_per_s_rel_err", "mean_duration_s_rel_err", "mean_size_rad_rel_err", "duration_ks",
             "big_rate_per_s_rel_err", "big_mean_duration_s_rel_err")
-    ok = [r for r in sto["rows"] if all(r[k] <= max(2 * floor[k], 0.05) for k in keys)]
-    if not ok:
+    best = _cheapest(sto["rows"], "cpu_s", {k: max(2 * floor[k], 0.05) for k in keys})
+    if best is None:
         return None, "no configuration is within the noise floor"
-    best = min(ok, key=lambda r: r["cpu_s"])
     return best, (f"{best['scheme']} at dt = {best['dt_s']:g} s ({best['cpu_per_sim_s'] * 1e3:.3g} ms of CPU "
                   "per simulated second)")
 
