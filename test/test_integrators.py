@@ -44,7 +44,29 @@ def test_convergence_order(scheme, order):
     assert np.all(np.diff(wp.errors) < 0)
 
 
-@pytest.mark.parametrize("scheme", ["euler", "rk2", "rk4"])
+def test_rk8_order_on_slip_durations():
+    # order 8 of rk8 on the deterministic scene's periodic stick-slip, against
+    # solve_ivp DOP853 with the stop event at rtol 1e-12 (an adaptive, independent
+    # integration), at T/10 (rk8's largest step) .. T/14, above the rounding floor
+    from shear_cell.plate.convergence import reference_stick_slip, simulate_stick_slip, stick_slip_errors
+    from shear_cell.scenes import load_scene
+
+    sc = load_scene("deterministic", ["output.rate=10"])
+    period = 2 * np.pi * np.sqrt(sc.plate.inertia / sc.spring.kappa)
+    assert max_dt(sc, "rk8") == pytest.approx(period / 10) and max_dt(sc, "rk4") == pytest.approx(period / 20)
+    ref = reference_stick_slip(sc, 120.0)  # first detachment at ~56 s, then a slip every ~1.3 s
+    dts = period / np.array([10.0, 12.0, 14.0])
+    errs = [stick_slip_errors(simulate_stick_slip(sc, 120.0, scheme="rk8", dt=dt), ref) for dt in dts]
+    e = np.array([x["duration_s"] for x in errs])
+    assert np.all(np.diff(e) < 0), e
+    order = np.polyfit(np.log(dts), np.log(e), 1)[0]
+    assert abs(order - 8.0) < 0.7, (order, e)
+    assert e[0] < 1e-7  # rk4 at its own largest step, T/20: ~1e-4 s
+    # the slip sizes' error changes sign along the ladder (no clean order): bounded
+    assert max(x["size_rad"] for x in errs) < 1e-9  # rk4 at T/20: ~1e-7 rad
+
+
+@pytest.mark.parametrize("scheme", ["euler", "rk2", "rk4", "rk8"])
 def test_same_seed_bitwise_and_chunking(scheme):
     sc = replace(PAPER, integrator=IntegratorSpec(scheme, 1e-3))
     whole = Simulator(sc, seed=7).run(40.0)
@@ -121,17 +143,17 @@ def test_dt_validation():
     assert sim.scheme == "overdamped"
 
 
-@pytest.mark.parametrize("scheme", ["euler", "rk2", "rk4"])
+@pytest.mark.parametrize("scheme", ["euler", "rk2", "rk4", "rk8"])
 def test_stop_located_inside_step(scheme):
     # a decelerating Coulomb slip (kappa s < tau0): the step overshoots v = 0,
     # the root finder must put the stop where |v| < 1e-13, and its time must
     # match the closed form v(t) = v0 - (tau0 - kappa s0) t / I + O(t^2) root.
-    from shear_cell.plate.kernels import EULER, RK2, RK4, V_TOL, DriveArrays, Model, _locate_stop, slip_step
+    from shear_cell.plate.kernels import N_WORK, SCHEMES, V_TOL, DriveArrays, Model, _locate_stop, slip_step
     from shear_cell.plate.landscape import make_landscape
 
-    sid = {"euler": EULER, "rk2": RK2, "rk4": RK4}[scheme]
     inertia, kappa, s0, v0, h = 0.01, 0.36, 0.1, 0.05, 0.02
-    model = Model(2, np.array([0.1, 0.0, 0.1, 0.0]), inertia, kappa, sid, h)  # Coulomb law
+    model = Model(2, np.array([0.1, 0.0, 0.1, 0.0]), inertia, kappa, SCHEMES[scheme], h,
+                  np.zeros(N_WORK))  # Coulomb law
     land = make_landscape(LandscapeSpec(law="none"), 0)
     drv = DriveArrays(np.array([0.0]), np.array([0.0]), np.array([0.0]), np.array([0.0]))  # motor at rest
     ts0, slot = 0.0, 0  # tau_s at the step's start (no landscape), descent path of the stages
@@ -142,7 +164,7 @@ def test_stop_located_inside_step(scheme):
     # exact: I v'' = -kappa v -> v = v0 cos(w t) - (tau0 - kappa s0)/(I w) sin(w t)
     w = np.sqrt(kappa / inertia)
     t_exact = np.arctan2(v0 * inertia * w, 0.1 - kappa * s0) / w
-    tol = {"euler": 2e-3, "rk2": 1e-4, "rk4": 1e-7}[scheme]
+    tol = {"euler": 2e-3, "rk2": 1e-4, "rk4": 1e-7, "rk8": 1e-12}[scheme]
     assert abs(x - t_exact) < tol
 
 
@@ -170,7 +192,7 @@ def test_frequent_drive_commands_keep_memory_bounded():
     assert _equal(gt, ref.run(t))
 
 
-@pytest.mark.parametrize("scheme", ["euler", "rk4"])
+@pytest.mark.parametrize("scheme", ["euler", "rk4", "rk8"])
 def test_output_rate_does_not_change_the_trajectory(scheme):
     # the step sequence does not depend on the sample times: runs at different
     # output rates agree bitwise at the times they share (stochastic scene,

@@ -72,7 +72,7 @@ def _negative_torque_expected(fr: FrictionSpec, ls: LandscapeSpec) -> bool:
 
 
 @pytest.mark.parametrize("case", range(len(CASES)))
-@pytest.mark.parametrize("scheme", ["euler", "rk2", "rk4"])
+@pytest.mark.parametrize("scheme", ["euler", "rk2", "rk4", "rk8"])
 def test_hard_cases(case, scheme):
     kappa, omega, inertia, fr, ls = CASES[case]
     period = 2 * math.pi * math.sqrt(inertia / kappa)

@@ -46,6 +46,13 @@ Schemes (``SCHEMES``):
   positive damping; on the weakening branch needs ``h gamma / I < 1``.
 - ``rk2`` (order 2): explicit midpoint rule.
 - ``rk4`` (order 4): classical Runge-Kutta.
+- ``rk8`` (order 8): the 12-stage order-8 formula of Dormand and Prince's
+  DOP853 (Hairer, Norsett and Wanner, *Solving ODEs I*, II.10; the
+  coefficients are scipy's, ``scipy.integrate._ivp.dop853_coefficients``)
+  at the fixed step, without its error estimate. It pays on smooth slips
+  (deterministic friction, no landscape: bench/work_precision.py); on the
+  OU landscape, which is not differentiable, it is no better than rk4 at
+  three times the cost. Its stages live in ``Model.work``.
 - ``overdamped`` (I = 0, monotone linear friction, order 1): with tau_s
   frozen at the step's start angle (an Ito, left-point rule in the
   landscape; a midpoint/Heun rule would be the Stratonovich reading that
@@ -67,6 +74,8 @@ from typing import NamedTuple
 
 import numpy as np
 
+from scipy.integrate._ivp import dop853_coefficients as _dop853
+
 from shear_cell.jit import kernel
 from shear_cell.motor.drive import integral, reach_time, seg_index, seg_integral, seg_omega
 from shear_cell.plate.friction import LINEAR, LOG, static_threshold
@@ -75,17 +84,29 @@ from shear_cell.plate.landscape import LI_FULL, LI_LAW, NONE, LandscapeState, ev
 __all__ = [
     "N_OUT",
     "N_STATE",
+    "N_WORK",
     "ORDERS",
     "SCHEMES",
+    "STAGES",
     "DriveArrays",
     "Model",
     "advance",
     "slip_step",
 ]
 
-EULER, RK2, RK4, OVERDAMPED = 0, 1, 2, 3
-SCHEMES = {"euler": EULER, "rk2": RK2, "rk4": RK4, "overdamped": OVERDAMPED}
-ORDERS = {"euler": 1, "rk2": 2, "rk4": 4, "overdamped": 1}
+EULER, RK2, RK4, OVERDAMPED, RK8 = 0, 1, 2, 3, 4
+SCHEMES = {"euler": EULER, "rk2": RK2, "rk4": RK4, "overdamped": OVERDAMPED, "rk8": RK8}
+ORDERS = {"euler": 1, "rk2": 2, "rk4": 4, "overdamped": 1, "rk8": 8}
+#: stages (right-hand-side evaluations) per step of each scheme
+STAGES = {"euler": 1, "rk2": 2, "rk4": 4, "overdamped": 1, "rk8": _dop853.N_STAGES}
+
+# rk8: DOP853's order-8 Butcher tableau (nodes C8, matrix A8, weights B8)
+N8 = _dop853.N_STAGES
+C8 = np.ascontiguousarray(_dop853.C[:N8], dtype=np.float64)
+A8 = np.ascontiguousarray(_dop853.A[:N8, :N8], dtype=np.float64)
+B8 = np.ascontiguousarray(_dop853.B, dtype=np.float64)
+#: length of ``Model.work`` (the rk8 stages of s, phi and v)
+N_WORK = 3 * N8
 
 ST_T, ST_S, ST_PHI, ST_V, ST_STUCK, ST_TREF, ST_SREF, ST_FRESH = 0, 1, 2, 3, 4, 5, 6, 7
 N_STATE = 8
@@ -120,6 +141,9 @@ class Model(NamedTuple):
         Scheme id (:data:`SCHEMES`).
     dt : float
         Time step (s).
+    work : ndarray
+        Scratch for the stages of ``rk8`` (float64, ``N_WORK`` long; the
+        kernels allocate nothing), written by every rk8 step.
     """
 
     law: int
@@ -128,6 +152,7 @@ class Model(NamedTuple):
     kappa: float
     scheme: int
     dt: float
+    work: np.ndarray
 
 
 class DriveArrays(NamedTuple):
@@ -174,6 +199,52 @@ def _td(law: int, tau0: float, gam: float, w0: float, v: float) -> float:
     if law == LINEAR:
         return tau0 + gam * v
     return tau0
+
+
+@kernel()
+def _rk8_step(m: Model, drv: DriveArrays, land: LandscapeState, h: float, t: float, s: float,
+              phi: float, v: float, kseg: int, ts0: float, slot: int) -> tuple[float, float, float]:
+    """One rk8 step (see :func:`slip_step`): the stages of (s, phi, v) in ``m.work``."""
+    law = m.law
+    kappa = m.kappa
+    tau0 = m.fp[0]
+    gam = m.fp[1]
+    w0 = m.fp[2]
+    inv_i = 1.0 / m.inertia
+    noisy = land.li[LI_LAW] != NONE
+    t0k = drv.tk[kseg]
+    wseg = drv.wk[kseg]
+    sig = drv.sk[kseg]
+    ks = m.work[0:N8]
+    kp = m.work[N8:2 * N8]
+    kv = m.work[2 * N8:3 * N8]
+    for i in range(N8):
+        si = s
+        pi = phi
+        vi = v
+        for j in range(i):
+            a = A8[i, j] * h
+            if a != 0.0:
+                si += a * ks[j]
+                pi += a * kp[j]
+                vi += a * kv[j]
+        # as in rk4: a trial stage with v < 0 does not move the plate backwards
+        rate = max(vi, 0.0)
+        ks[i] = wseg + sig * (t + C8[i] * h - t0k) - rate
+        kp[i] = rate
+        ts = ts0
+        if noisy and i > 0:
+            ts = evaluate_slot(land, pi, slot)
+        kv[i] = (kappa * si - _td(law, tau0, gam, w0, vi) - ts) * inv_i
+    ds = 0.0
+    dp = 0.0
+    dv = 0.0
+    for i in range(N8):
+        b = B8[i] * h
+        ds += b * ks[i]
+        dp += b * kp[i]
+        dv += b * kv[i]
+    return s + ds, phi + dp, v + dv
 
 
 @kernel(inline=True)
@@ -226,6 +297,8 @@ def slip_step(m: Model, drv: DriveArrays, land: LandscapeState, h: float, t: flo
             jac = 0.0
         v1 = v + h * acc / (1.0 + h * jac)
         return s + dth - h * v1, phi + h * v1, v1
+    if m.scheme == RK8:
+        return _rk8_step(m, drv, land, h, t, s, phi, v, kseg, ts0, slot)
     # explicit Runge-Kutta on y = (s, phi, v); a trial stage with v < 0 (only
     # possible just before a located stop) does not move the plate backwards:
     # its position rate is max(v, 0) (and the stretch rate omega_D - max(v, 0)),

@@ -30,6 +30,7 @@ from shear_cell.plate.kernels import (
     N_EV,
     N_OUT,
     N_STATE,
+    N_WORK,
     O_PHI,
     O_S,
     O_STUCK,
@@ -58,10 +59,15 @@ from shear_cell.seeds import check_seed
 __all__ = ["GroundTruth", "Simulator", "Transitions", "check_integrable", "effective_scheme", "max_dt"]
 
 #: largest dt * max|tau_d'| / I accepted per inertial scheme (stability of the
-#: damping / weakening part; euler is linearly implicit in the friction slope)
-SLOPE_BOUND = {"euler": 0.5, "rk2": 1.0, "rk4": 2.0}
-#: dt <= T / PERIOD_STEPS with T = 2 pi sqrt(I / kappa)
-PERIOD_STEPS = 20.0
+#: damping / weakening part; euler is linearly implicit in the friction slope).
+#: rk4's 2.0 is 0.72 of its real stability interval (2.79); rk8's 4.0 is 0.63
+#: of its own (6.39)
+SLOPE_BOUND = {"euler": 0.5, "rk2": 1.0, "rk4": 2.0, "rk8": 4.0}
+#: dt <= T / PERIOD_STEPS[scheme] with T = 2 pi sqrt(I / kappa). At T/20,
+#: omega dt = 0.31 is a ninth of rk4's stability interval on the imaginary
+#: axis (2.83); rk8's at T/10, omega dt = 0.63, is a tenth of its own (5.96),
+#: and its phase error per step there (1e-9) is 4 orders below rk4's at T/20
+PERIOD_STEPS = {"euler": 20.0, "rk2": 20.0, "rk4": 20.0, "rk8": 10.0}
 #: overdamped: dt <= OVERDAMPED_RELAX * gamma / kappa
 OVERDAMPED_RELAX = 1.0
 
@@ -146,8 +152,9 @@ class Transitions:
 def max_dt(scene: Scene, scheme: str | None = None) -> float:
     """Largest accepted ``integrator.dt`` (s) for ``scene`` (and ``scheme``).
 
-    Inertial schemes: ``dt <= T/20`` with ``T = 2 pi sqrt(I/kappa)`` and
-    ``dt * max|tau_d'| / I <= SLOPE_BOUND[scheme]``. Overdamped:
+    Inertial schemes: ``dt <= T / PERIOD_STEPS[scheme]`` (T/20; rk8 T/10)
+    with ``T = 2 pi sqrt(I/kappa)`` and ``dt * max|tau_d'| / I <=
+    SLOPE_BOUND[scheme]``. Overdamped:
     ``dt <= gamma / kappa``.
     """
     scheme = effective_scheme(scene) if scheme is None else scheme
@@ -156,7 +163,7 @@ def max_dt(scene: Scene, scheme: str | None = None) -> float:
     if scheme == "overdamped":
         return OVERDAMPED_RELAX * scene.friction.gamma / kappa
     law = friction_law(scene.friction)
-    bound = 2.0 * math.pi * math.sqrt(inertia / kappa) / PERIOD_STEPS
+    bound = 2.0 * math.pi * math.sqrt(inertia / kappa) / PERIOD_STEPS[scheme]
     slope = law.max_slope(scene.friction)
     if slope > 0.0:
         bound = min(bound, SLOPE_BOUND[scheme] * inertia / slope)
@@ -191,7 +198,7 @@ def check_integrable(scene: Scene) -> str:
         raise ParameterError("integrator.scheme", scheme, f"one of {sorted(SCHEMES)}")
     if inertia > 0.0 and scheme == "overdamped":
         raise ParameterError("integrator.scheme", scheme,
-                             "euler, rk2 or rk4 when plate.inertia > 0 (overdamped needs inertia 0)")
+                             "euler, rk2, rk4 or rk8 when plate.inertia > 0 (overdamped needs inertia 0)")
     eff = effective_scheme(scene)
     if eff == "overdamped" and (not law.monotone or scene.friction.gamma <= 0.0):
         raise ParameterError("friction.law", scene.friction.law,
@@ -206,7 +213,7 @@ def check_integrable(scene: Scene) -> str:
         if eff == "overdamped":
             why = f"<= {limit} s (gamma/kappa for the overdamped stepper)"
         else:
-            why = (f"<= {limit} s for scheme {eff} (T/{PERIOD_STEPS:g} with "
+            why = (f"<= {limit} s for scheme {eff} (T/{PERIOD_STEPS[eff]:g} with "
                    f"T = 2 pi sqrt(I/kappa), and dt max|tau_d'|/I <= {SLOPE_BOUND[eff]:g})")
         raise ParameterError("integrator.dt", dt, why)
     return eff
@@ -257,7 +264,7 @@ class Simulator:
         self._drive: DriveProfile = drive_from_spec(scene.drive)
         law, fp = friction_params(scene.friction)
         self._model = Model(law, fp, float(scene.plate.inertia), float(scene.spring.kappa),
-                            SCHEMES[self.scheme], float(scene.integrator.dt))
+                            SCHEMES[self.scheme], float(scene.integrator.dt), np.zeros(N_WORK))
         self._land = make_landscape(scene.landscape, self.seed)
         self._period = 1.0 / scene.output.rate
         self._state = np.zeros(N_STATE)

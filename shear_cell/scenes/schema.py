@@ -289,7 +289,7 @@ def _cross_checks(scene: Scene) -> None:
                                  "'overdamped' when plate.inertia = 0")
     elif scene.integrator.scheme == "overdamped":
         raise ParameterError("integrator.scheme", "overdamped",
-                             f"one of 'euler', 'rk2', 'rk4' when plate.inertia = {pl.inertia!r} > 0 "
+                             f"one of 'euler', 'rk2', 'rk4', 'rk8' when plate.inertia = {pl.inertia!r} > 0 "
                              "(the overdamped scheme needs plate.inertia = 0)")
     if ls.law == "gamma" and not ls.shape > 0:
         raise ParameterError("landscape.shape", ls.shape, "a finite number > 0")

@@ -13,7 +13,7 @@ from typing import Literal
 DriveProfile = Literal["constant", "steps", "ramps"]
 FrictionLawName = Literal["log", "linear", "coulomb"]
 LandscapeLawName = Literal["ou", "gamma", "none"]
-SchemeName = Literal["euler", "rk2", "rk4", "overdamped"]
+SchemeName = Literal["euler", "rk2", "rk4", "rk8", "overdamped"]
 
 
 @dataclass(frozen=True)
@@ -130,7 +130,7 @@ class EncoderSpec:
 
 @dataclass(frozen=True)
 class IntegratorSpec:
-    """Time integration. ``scheme``: euler | rk2 | rk4 | overdamped; ``dt`` (s) > 0."""
+    """Time integration. ``scheme``: euler | rk2 | rk4 | rk8 | overdamped; ``dt`` (s) > 0."""
 
     scheme: SchemeName = "rk4"
     dt: float = 1e-4
