@@ -3,7 +3,7 @@
 Two parts, every run timed by process CPU time in this one process:
 
 1. Deterministic stick-slip (``deterministic`` scene): each scheme (euler,
-   rk2, rk4) over a ladder of dt against scipy ``solve_ivp`` DOP853 with
+   rk2, rk4, rk8) over a ladder of dt against scipy ``solve_ivp`` DOP853 with
    event detection at rtol 1e-12 (closed-form sticks): the largest error of
    the slip durations, slip sizes and of the plate angle along the run.
    Measured orders. Then what a user would write instead -- ``solve_ivp``
@@ -49,15 +49,17 @@ from shear_cell.plate.convergence import (
     simulate_stick_slip,
     stick_slip_errors,
 )
+from shear_cell.plate.kernels import STAGES
 from shear_cell.plate.landscape import Landscape
 from shear_cell.plate.simulator import max_dt
 from shear_cell.scenes import load_scene
 from shear_cell.scenes.spec import Scene, SchemeName
 
 BENCH_PROTOCOL = 1
-SCHEMES = ("euler", "rk2", "rk4")
-#: right-hand-side evaluations per step of each scheme (the stop finder's retakes are not counted)
-STAGES = {"euler": 1, "rk2": 2, "rk4": 4}
+SCHEMES = ("euler", "rk2", "rk4", "rk8")
+#: measured orders use errors at least this factor above the rounding floor (the smallest error any
+#: scheme reaches for that quantity)
+FLOOR_FACTOR = 30.0
 SEED = 5
 WEAK_KEYS = ("strong_rel_err", "rate_per_s_rel_err", "mean_duration_s_rel_err", "mean_size_rad_rel_err",
              "duration_ks", "big_rate_per_s_rel_err", "big_mean_duration_s_rel_err", "mean_velocity_err")
@@ -163,13 +165,15 @@ def deterministic(smoke: bool) -> dict:
     t_end = 70.0 if smoke else 300.0
     ref = reference_stick_slip(scene, t_end)
     top = max_dt(scene, "rk4")
-    ks = (0, 6) if smoke else tuple(range(17))  # dt = top / sqrt(2)**k: rk4's error 4x apart
+    # dt = top / sqrt(2)**k: rk4's error 4x apart; k < 0 only for rk8 (its largest step is T/10, rk4's T/20)
+    ks = (-2, 0, 6) if smoke else tuple(range(-2, 17))
     rows = []
     for scheme in SCHEMES:
         for k in ks:
             dt = top / math.sqrt(2.0) ** k
-            if dt > max_dt(scene, scheme):
+            if dt > max_dt(scene, scheme) * (1.0 + 1e-12):
                 continue
+            dt = min(dt, max_dt(scene, scheme))  # rk8's T/10 = 2 (T/20) up to rounding
             run = _best_of(lambda scheme=scheme, dt=dt: simulate_stick_slip(scene, t_end, scheme=scheme, dt=dt),
                            smoke)
             ev = _best_of(lambda scheme=scheme, dt=dt: events_only(scene, t_end, scheme=scheme, dt=dt), smoke)
@@ -182,11 +186,16 @@ def deterministic(smoke: bool) -> dict:
                          "trajectory_err_rad": e["trajectory_rad"], "slips": run.t_stop.size})
             print(f"det {scheme:5s} dt={dt:.3e} cpu={run.cpu:.4f} events cpu={ev.cpu:.5f} "
                   f"traj={e['trajectory_rad']:.2e}", flush=True)
-    orders = {}
+    orders, order_points = {}, {}
+    metrics = ("duration_err_s", "size_err_rad", "trajectory_err_rad")
+    floors = {m: min(x[m] for x in rows if x[m] > 0) for m in metrics}
     for scheme in SCHEMES:
         r = [x for x in rows if x["scheme"] == scheme and x["trajectory_err_rad"] < 1e-3]
-        orders[scheme] = {m: _slope([x["dt_s"] for x in r], [x[m] for x in r])
-                          for m in ("duration_err_s", "size_err_rad", "trajectory_err_rad")}
+        orders[scheme], order_points[scheme] = {}, {}
+        for m in metrics:
+            above = [x for x in r if x[m] >= FLOOR_FACTOR * floors[m]]
+            orders[scheme][m] = _slope([x["dt_s"] for x in above], [x[m] for x in above])
+            order_points[scheme][m] = len(above)
     ivp = []
     rtols = (1e-4, 1e-6) if smoke else (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10)
     for method in ("RK45", "DOP853"):
@@ -214,7 +223,7 @@ def deterministic(smoke: bool) -> dict:
                   f"traj={e['trajectory_rad']:.2e} dur={e['duration_s']:.2e} size={e['size_rad']:.2e} "
                   f"ratio={ivp[-1]['ratio']:.3g} events ratio={ivp[-1]['events_ratio']:.3g}", flush=True)
     return {"scene": "deterministic", "t_end": t_end, "ref_cpu_s": ref.cpu, "ref_slips": int(ref.t_stop.size),
-            "rows": rows, "orders": orders, "solve_ivp": ivp}
+            "rows": rows, "orders": orders, "order_points": order_points, "floors": floors, "solve_ivp": ivp}
 
 
 #: second event definition: slips of at least this size (rad), without the creep micro-slips
@@ -405,9 +414,13 @@ def main() -> int:
                           [[r["scheme"], r["dt_s"], r["cpu_s"], r["events_cpu_s"], r["duration_err_s"],
                             r["size_err_rad"], r["trajectory_err_rad"]] for r in det["rows"]]),
         "",
-        "Measured orders (slope of log error vs log dt, errors below 1e-3 rad): " + "; ".join(
-            f"{s} {o[s]['duration_err_s']:.2f} / {o[s]['size_err_rad']:.2f} / {o[s]['trajectory_err_rad']:.2f}"
-            for s in SCHEMES) + " (duration / size / trajectory).",
+        ("Measured orders (slope of log error vs log dt over the runs with a trajectory error below 1e-3 rad "
+         f"and an error at least {FLOOR_FACTOR:g}x the rounding floor, the smallest error any scheme reaches: "
+         f"{det['floors']['duration_err_s']:.2g} s, {det['floors']['size_err_rad']:.2g} rad, "
+         f"{det['floors']['trajectory_err_rad']:.2g} rad; points used in brackets): " + "; ".join(
+            f"{s} " + " / ".join(f"{o[s][m]:.2f} ({det['order_points'][s][m]})"
+                                 for m in ("duration_err_s", "size_err_rad", "trajectory_err_rad"))
+            for s in SCHEMES) + " (duration / size / trajectory)."),
         "",
         ("What a user would write instead: `solve_ivp` with the same stop event and closed-form sticks, over "
         "a ladder of rtol (atol = 1e-3 rtol). Two comparisons, each side doing what "

@@ -73,7 +73,6 @@ import math
 from typing import NamedTuple
 
 import numpy as np
-
 from scipy.integrate._ivp import dop853_coefficients as _dop853
 
 from shear_cell.jit import kernel
