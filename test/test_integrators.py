@@ -64,6 +64,8 @@ def test_rk8_order_on_slip_durations():
     assert e[0] < 1e-7  # rk4 at its own largest step, T/20: ~1e-4 s
     # the slip sizes' error changes sign along the ladder (no clean order): bounded
     assert max(x["size_rad"] for x in errs) < 1e-9  # rk4 at T/20: ~1e-7 rad
+    # the samples (rk8: the step's order-7 dense output) against solve_ivp's dense output
+    assert max(x["trajectory_rad"] for x in errs) < 1e-8  # rk4 at T/20: ~3e-5 rad
 
 
 @pytest.mark.parametrize("scheme", ["euler", "rk2", "rk4", "rk8"])

@@ -24,7 +24,9 @@ Step sequence: a slip starts at its detachment time and advances by
 ``min(dt, next drive breakpoint - t)``; a step whose end velocity is
 negative is shortened to the stop. The output samples ``k * period`` do
 not enter the step sequence: a sample inside a step is the scheme's own
-step from the step's start to the sample time, computed for output only
+step from the step's start to the sample time (rk8: the step's order-7
+dense output, 4 more stages per step with samples instead of 12 per
+sample), computed for output only
 (the state sequence, hence the trajectory, does not depend on
 ``output.rate``). A run that ends inside a step keeps the state at the
 step's start, so a run split into chunks takes the same steps
@@ -52,7 +54,7 @@ Schemes (``SCHEMES``):
   at the fixed step, without its error estimate. It pays on smooth slips
   (deterministic friction, no landscape: bench/work_precision.py); on the
   OU landscape, which is not differentiable, it is no better than rk4 at
-  three times the cost. Its stages live in ``Model.work``.
+  three times the cost. Its stages and dense output live in ``Model.work``.
 - ``overdamped`` (I = 0, monotone linear friction, order 1): with tau_s
   frozen at the step's start angle (an Ito, left-point rule in the
   landscape; a midpoint/Heun rule would be the Stratonovich reading that
@@ -99,13 +101,18 @@ ORDERS = {"euler": 1, "rk2": 2, "rk4": 4, "overdamped": 1, "rk8": 8}
 #: stages (right-hand-side evaluations) per step of each scheme
 STAGES = {"euler": 1, "rk2": 2, "rk4": 4, "overdamped": 1, "rk8": _dop853.N_STAGES}
 
-# rk8: DOP853's order-8 Butcher tableau (nodes C8, matrix A8, weights B8)
+# rk8: DOP853's order-8 Butcher tableau (nodes C8, matrix A8, weights B8), extended by
+# the stage at the step's end (row N8) and the three stages of its order-7 dense output
 N8 = _dop853.N_STAGES
-C8 = np.ascontiguousarray(_dop853.C[:N8], dtype=np.float64)
-A8 = np.ascontiguousarray(_dop853.A[:N8, :N8], dtype=np.float64)
+N8X = _dop853.N_STAGES_EXTENDED
+C8 = np.ascontiguousarray(_dop853.C, dtype=np.float64)
+A8 = np.ascontiguousarray(_dop853.A, dtype=np.float64)
 B8 = np.ascontiguousarray(_dop853.B, dtype=np.float64)
-#: length of ``Model.work`` (the rk8 stages of s, phi and v)
-N_WORK = 3 * N8
+D8 = np.ascontiguousarray(_dop853.D, dtype=np.float64)
+N8F = _dop853.INTERPOLATOR_POWER
+#: length of ``Model.work``: the rk8 stages of s, phi and v (extended), then the
+#: dense output's coefficients (N8F per component)
+N_WORK = 3 * N8X + 3 * N8F
 
 ST_T, ST_S, ST_PHI, ST_V, ST_STUCK, ST_TREF, ST_SREF, ST_FRESH = 0, 1, 2, 3, 4, 5, 6, 7
 N_STATE = 8
@@ -200,50 +207,107 @@ def _td(law: int, tau0: float, gam: float, w0: float, v: float) -> float:
     return tau0
 
 
-@kernel()
-def _rk8_step(m: Model, drv: DriveArrays, land: LandscapeState, h: float, t: float, s: float,
-              phi: float, v: float, kseg: int, ts0: float, slot: int) -> tuple[float, float, float]:
-    """One rk8 step (see :func:`slip_step`): the stages of (s, phi, v) in ``m.work``."""
-    law = m.law
-    kappa = m.kappa
-    tau0 = m.fp[0]
-    gam = m.fp[1]
-    w0 = m.fp[2]
-    inv_i = 1.0 / m.inertia
+@kernel(inline=True)
+def _rates(m: Model, drv: DriveArrays, kseg: int, tt: float, si: float, vi: float,
+           ts: float) -> tuple[float, float, float]:
+    """(s', phi', v') at time ``tt`` in drive segment ``kseg``; as in rk4, a trial
+    stage with v < 0 does not move the plate backwards (phi' = max(v, 0))."""
+    rate = max(vi, 0.0)
+    w = drv.wk[kseg] + drv.sk[kseg] * (tt - drv.tk[kseg])
+    return (w - rate, rate,
+            (m.kappa * si - _td(m.law, m.fp[0], m.fp[1], m.fp[2], vi) - ts) / m.inertia)
+
+
+@kernel(inline=True)
+def _rk8_stages(m: Model, drv: DriveArrays, land: LandscapeState, h: float, t: float, s: float,
+                phi: float, v: float, kseg: int, ts0: float, slot: int, first: int, last: int) -> None:
+    """Stages ``first .. last - 1`` of the extended rk8 tableau into ``m.work`` (the
+    earlier ones must be there); stage 0's tau_s is ``ts0``.
+
+    DOP853 has negative coefficients, so a stage's angle can fall below the
+    step's start when the plate barely moves (a detachment, a stop): its
+    landscape is then queried at the start angle, as the plate never moves
+    backwards (and the landscape is not kept below it: ``keep_from``).
+    """
     noisy = land.li[LI_LAW] != NONE
-    t0k = drv.tk[kseg]
-    wseg = drv.wk[kseg]
-    sig = drv.sk[kseg]
-    ks = m.work[0:N8]
-    kp = m.work[N8:2 * N8]
-    kv = m.work[2 * N8:3 * N8]
-    for i in range(N8):
+    w = m.work
+    for i in range(first, last):
         si = s
         pi = phi
         vi = v
         for j in range(i):
             a = A8[i, j] * h
             if a != 0.0:
-                si += a * ks[j]
-                pi += a * kp[j]
-                vi += a * kv[j]
-        # as in rk4: a trial stage with v < 0 does not move the plate backwards
-        rate = max(vi, 0.0)
-        ks[i] = wseg + sig * (t + C8[i] * h - t0k) - rate
-        kp[i] = rate
+                si += a * w[j]
+                pi += a * w[N8X + j]
+                vi += a * w[2 * N8X + j]
         ts = ts0
         if noisy and i > 0:
-            ts = evaluate_slot(land, pi, slot)
-        kv[i] = (kappa * si - _td(law, tau0, gam, w0, vi) - ts) * inv_i
+            ts = evaluate_slot(land, max(pi, phi), slot)
+        rs, rp, rv = _rates(m, drv, kseg, t + C8[i] * h, si, vi, ts)
+        w[i] = rs
+        w[N8X + i] = rp
+        w[2 * N8X + i] = rv
+
+
+@kernel()
+def _rk8_step(m: Model, drv: DriveArrays, land: LandscapeState, h: float, t: float, s: float,
+              phi: float, v: float, kseg: int, ts0: float, slot: int) -> tuple[float, float, float]:
+    """One rk8 step (see :func:`slip_step`); its stages stay in ``m.work`` (for :func:`_rk8_dense`)."""
+    _rk8_stages(m, drv, land, h, t, s, phi, v, kseg, ts0, slot, 0, N8)
+    w = m.work
     ds = 0.0
     dp = 0.0
     dv = 0.0
     for i in range(N8):
         b = B8[i] * h
-        ds += b * ks[i]
-        dp += b * kp[i]
-        dv += b * kv[i]
+        ds += b * w[i]
+        dp += b * w[N8X + i]
+        dv += b * w[2 * N8X + i]
     return s + ds, phi + dp, v + dv
+
+
+@kernel()
+def _rk8_dense(m: Model, drv: DriveArrays, land: LandscapeState, h: float, t: float, s: float, phi: float,
+               v: float, kseg: int, ts0: float, s1: float, p1: float, v1: float, slot: int) -> None:
+    """DOP853's order-7 dense output of the rk8 step of length ``h`` from (s, phi, v) to
+    (s1, phi1, v1), whose 12 stages are in ``m.work``: 4 more stages (the step's end
+    and three inside), then the interpolant's coefficients (scipy's
+    ``DOP853._dense_output_impl``), for :func:`_rk8_sample`."""
+    _rk8_stages(m, drv, land, h, t, s, phi, v, kseg, ts0, slot, N8, N8X)
+    w = m.work
+    y0 = (s, phi, v)
+    y1 = (s1, p1, v1)
+    for c in range(3):
+        k = c * N8X
+        f = 3 * N8X + c * N8F
+        dy = y1[c] - y0[c]
+        w[f] = dy
+        w[f + 1] = h * w[k] - dy
+        w[f + 2] = 2.0 * dy - h * (w[k + N8] + w[k])
+        for r in range(N8F - 3):
+            acc = 0.0
+            for j in range(N8X):
+                acc += D8[r, j] * w[k + j]
+            w[f + 3 + r] = h * acc
+
+
+@kernel(inline=True)
+def _dense_poly(w: np.ndarray, f: int, x: float) -> float:
+    """One component's interpolant (coefficients ``w[f:f + N8F]``) at the fraction ``x``, less its start value."""
+    y = 0.0
+    for i in range(N8F):
+        y += w[f + N8F - 1 - i]
+        y *= x if i % 2 == 0 else 1.0 - x
+    return y
+
+
+@kernel(inline=True)
+def _rk8_sample(m: Model, x: float, s: float, phi: float, v: float) -> tuple[float, float, float]:
+    """The dense output at the fraction ``x`` of the step from (s, phi, v) (after :func:`_rk8_dense`)."""
+    f = 3 * N8X
+    return (s + _dense_poly(m.work, f, x), phi + _dense_poly(m.work, f + N8F, x),
+            v + _dense_poly(m.work, f + 2 * N8F, x))
 
 
 @kernel(inline=True)
@@ -534,15 +598,29 @@ def advance(st: np.ndarray, m: Model, drv: DriveArrays, land: LandscapeState, pe
         elif not (math.isfinite(s1) and math.isfinite(p1) and v1 < np.inf):
             status = NOT_FINITE
             break
-        # samples inside (t, t_end): the scheme's own step to the sample, for output only
+        # samples inside (t, t_end): the scheme's own step to the sample (rk8: its dense output), for
+        # output only
         p_prev = phi
+        dense = m.scheme == RK8 and not held and k <= k1 and k * period < t_end
+        if dense:
+            if stop:  # the stages of the located step (the stop finder's last retake may be another)
+                s1r, p1r, v1r = _rk8_step(m, drv, land, t_end - t, t, s, phi, v, kseg, ts0, 1)
+            else:
+                s1r, p1r, v1r = s1, p1, v1
+            _rk8_dense(m, drv, land, t_end - t, t, s, phi, v, kseg, ts0, s1r, p1r, v1r, 1)
+            if land.li[LI_FULL] != 0:
+                status = RING_FULL
+                break
         while k <= k1 and k * period < t_end:
             t_s = k * period
             if held:
                 ts = ts0
                 _emit(out, n, m, drv, kseg, t_s, s + seg_integral(tk, wk, sk, kseg, t, t_s), phi, 0.0, True, ts)
             else:
-                sp, pp, vp = slip_step(m, drv, land, t_s - t, t, s, phi, v, kseg, ts0, 1)
+                if dense:
+                    sp, pp, vp = _rk8_sample(m, (t_s - t) / (t_end - t), s, phi, v)
+                else:
+                    sp, pp, vp = slip_step(m, drv, land, t_s - t, t, s, phi, v, kseg, ts0, 1)
                 if not (vp >= 0.0):
                     vp = 0.0  # just before a stop, within the root finder's tolerance
                 # the plate never moves backwards: keep the samples of a step
