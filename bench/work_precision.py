@@ -107,8 +107,9 @@ def _same_slips(a: StickSlipRun, b: StickSlipRun) -> bool:
 
 
 def _evaluation_cause(ivp: list[dict]) -> str:
-    """The measured cause of the events speed ratio: CPU per right-hand-side evaluation on both sides, and how
-    many more evaluations our fixed-step runs need where the ratio is lowest."""
+    """The measured cause of the events speed ratio: CPU per right-hand-side evaluation on both sides, how
+    many more evaluations our fixed-step runs need where the ratio is lowest and highest, and the ratio
+    without rk8."""
     pts = [r for r in ivp if math.isfinite(r["events_ratio"]) and r["events_evaluations"] > 0
            and r["ours_events_evaluations"] > 0]
     if not pts:
@@ -118,20 +119,21 @@ def _evaluation_cause(ivp: list[dict]) -> str:
     low = min(pts, key=lambda r: r["events_ratio"])
     high = max(pts, key=lambda r: r["events_ratio"])
 
-    def more(r: dict) -> float:
-        return float(r["ours_events_evaluations"] / r["events_evaluations"])
+    def more(r: dict) -> str:
+        return (f"{r['ours_events_evaluations'] / r['events_evaluations']:.3g}x at {r['method']} rtol "
+                f"{r['rtol']:g} (ratio {r['events_ratio']:.3g}x, ours {r['ours_events_scheme']} s)")
 
-    return (f"Why the ratio is lowest where it is (measured in the same runs): one right-hand-side evaluation "
+    o4 = [r["events_ratio_order4"] for r in ivp if math.isfinite(r["events_ratio_order4"])]
+    low4 = min((r for r in ivp if math.isfinite(r["events_ratio_order4"])), key=lambda r: r["events_ratio_order4"])
+    return (f"Why the ratio is what it is (measured in the same runs): one right-hand-side evaluation "
             f"costs solve_ivp {theirs * 1e6:.3g} us (median; a Python callback and its step control) and our "
             f"kernel {ours * 1e9:.3g} ns (CPU over stages x steps of the slips, a lower bound on our evaluations), "
             f"{theirs / ours:.3g}x less. The speed ratio is that factor divided by how many more evaluations our "
-            f"fixed-step run needs for the same error: {more(high):.3g}x at {high['method']} rtol {high['rtol']:g} "
-            f"(ratio {high['events_ratio']:.3g}x) but {more(low):.3g}x at {low['method']} rtol {low['rtol']:g} "
-            f"(ratio {low['events_ratio']:.3g}x), where solve_ivp's adaptive order "
-            f"{8 if low['method'] == 'DOP853' else 5} takes long steps and our order 4 with a fixed dt does not. "
-            "Our evaluations leave little to save (an rk4 step is 4 of them, each with a logarithm of the "
-            "friction law), so the way to >= 100x there would be a higher-order scheme, which pays only on "
-            "smooth slips (the stochastic scenes' OU landscape is not differentiable).")
+            f"fixed-step run needs for the same error: {more(high)}; {more(low)}. At tight tolerances solve_ivp's "
+            "adaptive order 8 takes long steps; rk8 (the same order-8 formula at a fixed step of at most T/10, 12 "
+            "evaluations a step) matches it there. Without rk8 (the schemes up to rk4, side by side in this run) "
+            f"the ratio is {min(o4):.3g}-{max(o4):.3g}x (median {np.median(o4):.3g}x), lowest at {low4['method']} "
+            f"rtol {low4['rtol']:g}." if o4 else "")
 
 
 def _evaluations(run: StickSlipRun, scheme: str, dt: float) -> int:
@@ -143,6 +145,12 @@ def _evaluations(run: StickSlipRun, scheme: str, dt: float) -> int:
 #: every timed configuration (ours and solve_ivp alike) runs at least MIN_REPS times and until its
 #: runs add up to BUDGET_S of CPU (at most MAX_REPS); its cost is the fastest run
 MIN_REPS, MAX_REPS, BUDGET_S = 3, 100, 0.3
+
+
+def _median_range(xs: list[float]) -> str:
+    """'median Mx (range A-Bx)' of the finite values, in words."""
+    v = [x for x in xs if math.isfinite(x)]
+    return f"median {np.median(v):.3g}x (range {min(v):.3g}-{max(v):.3g}x)" if v else "not resolved"
 
 
 def _where_100x(pts: list[dict], key: str) -> str:
@@ -209,8 +217,13 @@ def deterministic(smoke: bool) -> dict:
             traj_row = _cheapest(rows, "cpu_s", {"trajectory_err_rad": e["trajectory_rad"]})
             best = traj_row["cpu_s"] if traj_row is not None else math.nan
             # the slip events: the cheapest events-only run with its duration AND size errors at most solve_ivp's
-            ev_row = _cheapest(rows, "events_cpu_s", {"duration_err_s": e["duration_s"], "size_err_rad": e["size_rad"]})
+            ev_bounds = {"duration_err_s": e["duration_s"], "size_err_rad": e["size_rad"]}
+            ev_row = _cheapest(rows, "events_cpu_s", ev_bounds)
             best_ev = ev_row["events_cpu_s"] if ev_row is not None else math.nan
+            # the same without rk8 (what the ratio was with the schemes up to order 4)
+            low_rows = [x for x in rows if x["scheme"] != "rk8"]
+            ev4 = _cheapest(low_rows, "events_cpu_s", ev_bounds)
+            tr4 = _cheapest(low_rows, "cpu_s", {"trajectory_err_rad": e["trajectory_rad"]})
             ivp.append({"method": method, "rtol": rtol, "cpu_s": run.cpu, "events_cpu_s": evr.cpu,
                         "trajectory_err_rad": e["trajectory_rad"], "duration_err_s": e["duration_s"],
                         "size_err_rad": e["size_rad"], "ours_cpu_s": best,
@@ -218,7 +231,10 @@ def deterministic(smoke: bool) -> dict:
                         "events_ratio": evr.cpu / best_ev if best_ev > 0 else math.nan,
                         "events_evaluations": evr.evaluations,
                         "ours_events_evaluations": ev_row["evaluations"] if ev_row is not None else -1,
-                        "ours_events_scheme": f"{ev_row['scheme']} {ev_row['dt_s']:.3g}" if ev_row is not None else ""})
+                        "ours_events_scheme": f"{ev_row['scheme']} {ev_row['dt_s']:.3g}" if ev_row is not None else "",
+                        "ours_scheme": f"{traj_row['scheme']} {traj_row['dt_s']:.3g}" if traj_row is not None else "",
+                        "events_ratio_order4": evr.cpu / ev4["events_cpu_s"] if ev4 is not None else math.nan,
+                        "ratio_order4": run.cpu / tr4["cpu_s"] if tr4 is not None else math.nan})
             print(f"det solve_ivp {method} rtol={rtol:g} cpu={run.cpu:.3f} events cpu={evr.cpu:.3f} "
                   f"traj={e['trajectory_rad']:.2e} dur={e['duration_s']:.2e} size={e['size_rad']:.2e} "
                   f"ratio={ivp[-1]['ratio']:.3g} events ratio={ivp[-1]['events_ratio']:.3g}", flush=True)
@@ -433,12 +449,14 @@ def main() -> int:
         "",
         benchlib.md_table(["method", "rtol", "duration err (s)", "size err (rad)", "CPU, events (s)",
                            "ours, events (s)", "ours (scheme, dt s)", "events ratio", "RHS evals, events",
-                           "ours, RHS evals", "trajectory err (rad)", "CPU, dense 100 Hz (s)", "ours, 100 Hz (s)",
-                           "trajectory ratio"],
+                           "ours, RHS evals", "events ratio, up to rk4", "trajectory err (rad)",
+                           "CPU, dense 100 Hz (s)", "ours, 100 Hz (s)", "ours, 100 Hz (scheme, dt s)",
+                           "trajectory ratio", "trajectory ratio, up to rk4"],
                           [[r["method"], r["rtol"], r["duration_err_s"], r["size_err_rad"], r["events_cpu_s"],
                             r["ours_events_cpu_s"], r["ours_events_scheme"], r["events_ratio"],
-                            r["events_evaluations"], r["ours_events_evaluations"], r["trajectory_err_rad"],
-                            r["cpu_s"], r["ours_cpu_s"], r["ratio"]] for r in det["solve_ivp"]]),
+                            r["events_evaluations"], r["ours_events_evaluations"], r["events_ratio_order4"],
+                            r["trajectory_err_rad"], r["cpu_s"], r["ours_cpu_s"], r["ours_scheme"], r["ratio"],
+                            r["ratio_order4"]] for r in det["solve_ivp"]]),
         "",
         (f"Speed ratio at equal slip-duration and slip-size error (events): median {np.median(eratios):.3g}x, "
          f"range {min(eratios):.3g}-{max(eratios):.3g}x; >= 100x at "
@@ -448,7 +466,9 @@ def main() -> int:
         _evaluation_cause(det["solve_ivp"]),
         "",
         (f"Speed ratio at equal trajectory error (100 Hz samples on both sides): median {np.median(ratios):.3g}x, "
-         f"range {min(ratios):.3g}-{max(ratios):.3g}x; >= 100x at {_where_100x(det['solve_ivp'], 'ratio')}."
+         f"range {min(ratios):.3g}-{max(ratios):.3g}x; >= 100x at {_where_100x(det['solve_ivp'], 'ratio')}. "
+         "rk8's samples come from its order-7 dense output (4 evaluations per step with samples); without rk8 "
+         f"the ratio is {_median_range([x['ratio_order4'] for x in det['solve_ivp']])}."
          if ratios
          else "Speed ratio on the trajectory: not resolved (no comparable point)."),
         "",
