@@ -52,6 +52,20 @@ def test_streaming_autocovariance_equals_batch(chunk: int) -> None:
     np.testing.assert_allclose(s.correlation(), ref, atol=1e-10)
 
 
+def test_long_series_correlated_in_blocks_equals_the_direct_sums(monkeypatch: pytest.MonkeyPatch) -> None:
+    # a series of several blocks (and a ragged last one), against the O(n L) lag sums written out
+    import shear_cell.analysis.autocorrelation as ac
+
+    monkeypatch.setattr(ac, "AUTOCORR_BLOCK", 4096)
+    x = _ou(3 * 4096 + 517, 8) + 0.1
+    L = 700
+    d = x - x.mean()
+    direct = np.array([np.dot(d[: d.size - k], d[k:]) / (d.size - k) for k in range(L + 1)])
+    np.testing.assert_allclose(ac.autocorrelation(x, max_lag=L), direct / direct[0], rtol=0, atol=1e-12)
+    with pytest.raises(ac.AnalysisError, match="constant"):
+        ac.autocorrelation(np.full(3 * 4096, 0.25), max_lag=10)
+
+
 def test_unresolved_corner_is_reported_not_guessed() -> None:
     """A record much shorter than 1/a: no flat part, a is NaN, D still from 2D/k^2."""
     rng = np.random.default_rng(5)

@@ -11,11 +11,18 @@ from shear_cell.errors import AnalysisError, ParameterError
 __all__ = ["AutocorrelationFit", "StreamingAutocovariance", "autocorrelation", "fit_exponential_decay"]
 
 
+#: series longer than this many samples are correlated block by block (:class:`StreamingAutocovariance`):
+#: the FFT's working arrays stay O(block + max_lag) instead of O(4 x the series)
+AUTOCORR_BLOCK = 1 << 16
+
+
 def autocorrelation(x: np.ndarray, *, max_lag: int) -> np.ndarray:
     """Normalized autocorrelation C(k) = <dx_i dx_{i+k}> / <dx^2>, k = 0..max_lag (FFT).
 
     Uses the unbiased lag average (divides by n - k). ``x`` is on a uniform
-    grid (e.g. the 1 mrad angle grid); lags are in grid steps.
+    grid (e.g. the 1 mrad angle grid); lags are in grid steps. A series
+    longer than ``AUTOCORR_BLOCK`` is correlated in blocks of that length
+    (the same sums, to rounding; memory independent of the series' length).
     """
     x = np.asarray(x, dtype=float)
     if x.ndim != 1 or x.size < 3:
@@ -23,6 +30,11 @@ def autocorrelation(x: np.ndarray, *, max_lag: int) -> np.ndarray:
     if max_lag < 1 or max_lag >= x.size:
         raise ParameterError("autocorrelation.max_lag", max_lag, f"an integer in [1, {x.size - 1}]")
     d = x - x.mean()
+    if d.size > AUTOCORR_BLOCK:
+        acc = StreamingAutocovariance(max_lag)
+        for lo in range(0, d.size, AUTOCORR_BLOCK):
+            acc.push(d[lo:lo + AUTOCORR_BLOCK])
+        return acc.correlation()
     nfft = 1 << int(np.ceil(np.log2(2 * x.size)))
     f = np.fft.rfft(d, nfft)
     c = np.fft.irfft(f * np.conj(f), nfft)[: max_lag + 1]
@@ -73,7 +85,13 @@ class StreamingAutocovariance:
         self.n += x.size
 
     def correlation(self) -> np.ndarray:
-        """Normalized autocorrelation (k = 0..max_lag, limited to n - 1)."""
+        """Normalized autocorrelation (k = 0..max_lag, limited to n - 1).
+
+        Raises
+        ------
+        AnalysisError
+            Fewer than 2 samples, or a constant series.
+        """
         n, L = self.n, min(self.max_lag, self.n - 1)
         if L < 1:
             raise AnalysisError("autocorrelation: fewer than 2 samples")
@@ -84,6 +102,8 @@ class StreamingAutocovariance:
         tail_c = np.concatenate([[0.0], np.cumsum(tail_rev)])[np.minimum(k, tail_rev.size)]
         # sum_{i<n-k} x_i = S - (last k) ; sum_{i>=k} x_i = S - (first k)
         cov = (self._lag[: L + 1] - m * ((self._sum - tail_c) + (self._sum - head_c)) + (n - k) * m * m) / (n - k)
+        if cov[0] <= 0:
+            raise AnalysisError("autocorrelation: the series is constant")
         out: np.ndarray = cov / cov[0]
         return out
 
