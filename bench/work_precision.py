@@ -59,7 +59,9 @@ BENCH_PROTOCOL = 1
 SCHEMES = ("euler", "rk2", "rk4", "rk8")
 #: measured orders use errors at least this factor above the rounding floor (the smallest error any
 #: scheme reaches for that quantity)
-FLOOR_FACTOR = 30.0
+FLOOR_FACTOR = 10.0
+#: fewest such runs an order is fitted to
+MIN_ORDER_POINTS = 3
 SEED = 5
 WEAK_KEYS = ("strong_rel_err", "rate_per_s_rel_err", "mean_duration_s_rel_err", "mean_size_rad_rel_err",
              "duration_ks", "big_rate_per_s_rel_err", "big_mean_duration_s_rel_err", "mean_velocity_err")
@@ -71,6 +73,29 @@ def _slope(x: list[float], y: list[float]) -> float:
     if len(pts) < 2:
         return math.nan
     return float(np.polyfit(np.log([p[0] for p in pts]), np.log([p[1] for p in pts]), 1)[0])
+
+
+def _orders(rows: list[dict]) -> tuple[dict, dict, dict]:
+    """Measured orders of each scheme (slope of log error vs log dt; NaN from fewer than MIN_ORDER_POINTS
+    points), the points used, and the rounding floor of each quantity (over the schemes, the smallest median
+    error of a scheme's three finest runs: where the errors stop falling and scatter): runs with a trajectory
+    error below 1e-3 rad and an error at least FLOOR_FACTOR x the floor."""
+    metrics = ("duration_err_s", "size_err_rad", "trajectory_err_rad")
+    floors = {}
+    for m in metrics:
+        finest = [sorted((x for x in rows if x["scheme"] == sc), key=lambda x: x["dt_s"])[:3] for sc in SCHEMES]
+        floors[m] = min(float(np.median([x[m] for x in f])) for f in finest if f)
+    orders: dict[str, dict[str, float]] = {}
+    points: dict[str, dict[str, int]] = {}
+    for scheme in SCHEMES:
+        r = [x for x in rows if x["scheme"] == scheme and x["trajectory_err_rad"] < 1e-3]
+        orders[scheme], points[scheme] = {}, {}
+        for m in metrics:
+            above = [x for x in r if x[m] >= FLOOR_FACTOR * floors[m]]
+            points[scheme][m] = len(above)
+            orders[scheme][m] = (_slope([x["dt_s"] for x in above], [x[m] for x in above])
+                                 if len(above) >= MIN_ORDER_POINTS else math.nan)
+    return orders, points, floors
 
 
 def _cheapest(rows: list[dict], cost: str, bounds: dict[str, float]) -> dict | None:
@@ -120,7 +145,7 @@ def _evaluation_cause(ivp: list[dict]) -> str:
     high = max(pts, key=lambda r: r["events_ratio"])
 
     def more(r: dict) -> str:
-        return (f"{r['ours_events_evaluations'] / r['events_evaluations']:.3g}x at {r['method']} rtol "
+        return (f"{r['ours_events_evaluations'] / r['events_evaluations']:.3g} at {r['method']} rtol "
                 f"{r['rtol']:g} (ratio {r['events_ratio']:.3g}x, ours {r['ours_events_scheme']} s)")
 
     o4 = [r["events_ratio_order4"] for r in ivp if math.isfinite(r["events_ratio_order4"])]
@@ -128,8 +153,8 @@ def _evaluation_cause(ivp: list[dict]) -> str:
     return (f"Why the ratio is what it is (measured in the same runs): one right-hand-side evaluation "
             f"costs solve_ivp {theirs * 1e6:.3g} us (median; a Python callback and its step control) and our "
             f"kernel {ours * 1e9:.3g} ns (CPU over stages x steps of the slips, a lower bound on our evaluations), "
-            f"{theirs / ours:.3g}x less. The speed ratio is that factor divided by how many more evaluations our "
-            f"fixed-step run needs for the same error: {more(high)}; {more(low)}. At tight tolerances solve_ivp's "
+            f"{theirs / ours:.3g}x less. The speed ratio is that factor divided by the ratio of our evaluations to "
+            f"solve_ivp's for the same error: {more(high)}; {more(low)}. At tight tolerances solve_ivp's "
             "adaptive order 8 takes long steps; rk8 (the same order-8 formula at a fixed step of at most T/10, 12 "
             "evaluations a step) matches it there. Without rk8 (the schemes up to rk4, side by side in this run) "
             f"the ratio is {min(o4):.3g}-{max(o4):.3g}x (median {np.median(o4):.3g}x), lowest at {low4['method']} "
@@ -194,16 +219,7 @@ def deterministic(smoke: bool) -> dict:
                          "trajectory_err_rad": e["trajectory_rad"], "slips": run.t_stop.size})
             print(f"det {scheme:5s} dt={dt:.3e} cpu={run.cpu:.4f} events cpu={ev.cpu:.5f} "
                   f"traj={e['trajectory_rad']:.2e}", flush=True)
-    orders, order_points = {}, {}
-    metrics = ("duration_err_s", "size_err_rad", "trajectory_err_rad")
-    floors = {m: min(x[m] for x in rows if x[m] > 0) for m in metrics}
-    for scheme in SCHEMES:
-        r = [x for x in rows if x["scheme"] == scheme and x["trajectory_err_rad"] < 1e-3]
-        orders[scheme], order_points[scheme] = {}, {}
-        for m in metrics:
-            above = [x for x in r if x[m] >= FLOOR_FACTOR * floors[m]]
-            orders[scheme][m] = _slope([x["dt_s"] for x in above], [x[m] for x in above])
-            order_points[scheme][m] = len(above)
+    orders, order_points, floors = _orders(rows)
     ivp = []
     rtols = (1e-4, 1e-6) if smoke else (1e-3, 1e-4, 1e-5, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10)
     for method in ("RK45", "DOP853"):
@@ -338,8 +354,9 @@ def _det_panel(ax: Any, det: dict, cpu_key: str, err_key: str, ivp_label: str) -
     """One work-precision panel of the deterministic scene: each scheme's dt ladder and solve_ivp's rtol ladder."""
     for scheme in SCHEMES:
         r = [x for x in det["rows"] if x["scheme"] == scheme]
+        order = det["orders"][scheme][err_key]
         ax.loglog([x[cpu_key] for x in r], [max(x[err_key], 1e-16) for x in r], "o-",
-                  label=f"{scheme} (order {det['orders'][scheme][err_key]:.2f})")
+                  label=f"{scheme} (order {'n/a' if math.isnan(order) else format(order, '.2f')})")
     for method in ("RK45", "DOP853"):
         r = [x for x in det["solve_ivp"] if x["method"] == method]
         ax.loglog([x[cpu_key] for x in r], [max(x[err_key], 1e-16) for x in r], "s--",
@@ -400,10 +417,17 @@ def main() -> int:
     benchlib.add_report_args(ap)
     ap.add_argument("--weak-duration", type=float, default=10000.0, help="simulated s of the weak-error runs")
     ap.add_argument("--out", type=Path, default=None, help="also write work_precision.json here")
+    ap.add_argument("--from-json", type=Path, default=None,
+                    help="write the report from the runs of an earlier work_precision.json (no new runs)")
     args = ap.parse_args()
-    det = deterministic(args.smoke)
-    sto = stochastic(args.smoke, args.weak_duration)
-    res = {"deterministic": det, "stochastic": sto}
+    if args.from_json is not None:
+        res = json.loads(args.from_json.read_text())
+        det, sto = res["deterministic"], res["stochastic"]
+        det["orders"], det["order_points"], det["floors"] = _orders(det["rows"])
+    else:
+        det = deterministic(args.smoke)
+        sto = stochastic(args.smoke, args.weak_duration)
+        res = {"deterministic": det, "stochastic": sto}
     for d in (args.report, args.out):
         if d is not None:
             d.mkdir(parents=True, exist_ok=True)
@@ -431,12 +455,17 @@ def main() -> int:
                             r["size_err_rad"], r["trajectory_err_rad"]] for r in det["rows"]]),
         "",
         ("Measured orders (slope of log error vs log dt over the runs with a trajectory error below 1e-3 rad "
-         f"and an error at least {FLOOR_FACTOR:g}x the rounding floor, the smallest error any scheme reaches: "
+         f"and an error at least {FLOOR_FACTOR:g}x the rounding floor (over the schemes, the smallest median "
+         "error of a scheme's three finest runs): "
          f"{det['floors']['duration_err_s']:.2g} s, {det['floors']['size_err_rad']:.2g} rad, "
-         f"{det['floors']['trajectory_err_rad']:.2g} rad; points used in brackets): " + "; ".join(
-            f"{s} " + " / ".join(f"{o[s][m]:.2f} ({det['order_points'][s][m]})"
+         f"{det['floors']['trajectory_err_rad']:.2g} rad; runs used in brackets, n/a from fewer than "
+         f"{MIN_ORDER_POINTS}): " + "; ".join(
+            f"{s} " + " / ".join(("n/a" if math.isnan(o[s][m]) else f"{o[s][m]:.2f}")
+                                 + f" ({det['order_points'][s][m]})"
                                  for m in ("duration_err_s", "size_err_rad", "trajectory_err_rad"))
-            for s in SCHEMES) + " (duration / size / trajectory)."),
+            for s in SCHEMES) + " (duration / size / trajectory). rk8 reaches the floor within three rungs of "
+         "its largest step (T/10), too few for a slope of its slip sizes and trajectory; test_integrators checks "
+         "its order 8 on the slip durations at T/10 .. T/14."),
         "",
         ("What a user would write instead: `solve_ivp` with the same stop event and closed-form sticks, over "
         "a ladder of rtol (atol = 1e-3 rtol). Two comparisons, each side doing what "
