@@ -57,6 +57,7 @@ MODEL_VARIANTS: list[tuple[str, list[str]]] = [
     ("ground truth at 10 Hz", ["output.rate=10"]),
     ("scheme euler (dt 1e-4 s)", ["integrator.scheme=euler"]),
     ("scheme rk2 (dt 1e-4 s)", ["integrator.scheme=rk2"]),
+    ("scheme rk8 (dt 1e-4 s)", ["integrator.scheme=rk8"]),
 ]
 ENCODER_VARIANTS: list[tuple[str, list[str]]] = [
     ("encoder: quantization 3e-5 rad, no jitter (paper)", []),
@@ -153,9 +154,11 @@ def recording_costs(duration: float, tmp: Path) -> list[list[Any]]:
 
 
 CHILD = r"""
-import json, resource, sys, time, shutil
+import json, sys, time, shutil
 from pathlib import Path
 sys.path.insert(0, {root!r})
+sys.path.insert(0, {bench!r})
+import benchlib
 from shear_cell import offline
 from shear_cell.scenes import load_scene
 duration, out = float(sys.argv[1]), Path(sys.argv[2])
@@ -165,13 +168,14 @@ res = offline.simulate_to_bag(load_scene("paper"), 1, duration, out, progress=Fa
 cpu = time.process_time() - c0
 size = sum(p.stat().st_size for p in out.rglob("*") if p.is_file())
 shutil.rmtree(out, ignore_errors=True)
-print(json.dumps({{"cpu": cpu, "rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024, "bytes": size}}))
+# VmHWM of this process image (ru_maxrss would keep the parent's memory across the fork and exec)
+print(json.dumps({{"cpu": cpu, "rss_mib": benchlib.peak_rss_mb(), "bytes": size}}))
 """
 
 
 def scaling(base: float, tmp: Path, factors: tuple[int, ...] = (1, 10, 100)) -> list[list[Any]]:
     rows = []
-    code = CHILD.format(root=str(ROOT))
+    code = CHILD.format(root=str(ROOT), bench=str(ROOT / "bench"))
     env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
     for factor in factors:
         duration = base * factor
