@@ -148,8 +148,9 @@ class Model(NamedTuple):
     dt : float
         Time step (s).
     work : ndarray
-        Scratch for the stages of ``rk8`` (float64, ``N_WORK`` long; the
-        kernels allocate nothing), written by every rk8 step.
+        Scratch of ``rk8`` (float64, ``N_WORK`` long; the kernels allocate
+        nothing): the stages of the current step and the coefficients of its
+        dense output, written by every rk8 step.
     """
 
     law: int
