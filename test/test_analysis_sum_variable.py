@@ -72,5 +72,11 @@ def test_sum_variable_on_correlated_gamma_series() -> None:
     assert sv.rho == pytest.approx(np.exp(-1e-3 / phi_c))
     np.testing.assert_allclose(sv.measured_r, sv.kotz_r, rtol=0.1)
     assert sv.ks_to_M1[0] == 0.0 and np.all(sv.ks_to_M1[1:] > 0)
-    for z in sv.standardized:
-        assert abs(z.mean()) < 1e-9 and z.std() == pytest.approx(1.0)
+    for m, e, d in zip(sv.M, sv.pdf_edges, sv.pdf_density, strict=True):
+        # densities of the standardized Z_M: unit mass, mean 0 and variance 1 to the bins' resolution
+        w = np.diff(e)
+        mid = 0.5 * (e[1:] + e[:-1])
+        assert np.sum(d * w) == pytest.approx(1.0)
+        assert abs(np.sum(mid * d * w)) < 0.02 and np.sum(mid**2 * d * w) == pytest.approx(1.0, abs=0.05)
+        z = block_means(x, int(m), overlapping=True)
+        np.testing.assert_allclose(d, np.histogram((z - z.mean()) / z.std(), bins=len(d), density=True)[0])

@@ -649,8 +649,7 @@ def _fig_sum_variable(d: _Data) -> tuple[Figure, str] | None:
     if sv is None:
         return None
     fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(11, 4.2))
-    for m, z in zip(sv.M, sv.standardized, strict=True):
-        e, dens = histogram_density(z, bins=50)
+    for m, e, dens in zip(sv.M, sv.pdf_edges, sv.pdf_density, strict=True):
         ax1.semilogy(0.5 * (e[1:] + e[:-1]), np.where(dens > 0, dens, np.nan), label=f"M = {m}")
     shape = d.est("torque.gamma_shape")
     zz = np.linspace(-4, 4, 400)

@@ -66,6 +66,10 @@ def block_means(x: np.ndarray, M: int, *, overlapping: bool = True) -> np.ndarra
     return means
 
 
+#: bins of the standardized Z_M histograms
+PDF_BINS = 50
+
+
 @dataclass(frozen=True)
 class SumVariable:
     """Rescaled distributions of Z_M.
@@ -74,8 +78,10 @@ class SumVariable:
     ----------
     M : ndarray of int
         Block lengths (grid points).
-    standardized : tuple of ndarray
-        (Z_M - mean)/std for each M (dimensionless).
+    pdf_edges, pdf_density : tuple of ndarray
+        Histogram of the standardized (Z_M - mean)/std for each M
+        (``PDF_BINS`` bins: edges, dimensionless, and probability density):
+        what the figure shows, kept instead of the series (``N`` values per M).
     ks_to_M1 : ndarray
         Two-sample Kolmogorov-Smirnov distance of each standardized Z_M to M = 1.
     measured_r : ndarray
@@ -91,7 +97,8 @@ class SumVariable:
     """
 
     M: np.ndarray
-    standardized: tuple[np.ndarray, ...]
+    pdf_edges: tuple[np.ndarray, ...]
+    pdf_density: tuple[np.ndarray, ...]
     ks_to_M1: np.ndarray  # noqa: N815 (M is the paper's block length; results.json key sum_variable.ks_to_M1)
     measured_r: np.ndarray
     kotz_r: np.ndarray
@@ -130,16 +137,22 @@ def sum_variable(tau: np.ndarray, *, step: float, phi_c: float, M: tuple[int, ..
         raise ParameterError("sum_variable.step/phi_c", (step, phi_c), "positive angles (rad)")
     if x.size < 2 * Ms[-1] if overlapping else x.size < 10 * Ms[-1]:
         raise AnalysisError(f"sum_variable: {x.size} grid values are too few for M = {Ms[-1]}")
-    zs, meas = [], []
-    for m in Ms:
+    edges, dens, meas, ks = [], [], [], []
+    z1 = np.empty(0)
+    for m in Ms:  # one Z_M at a time besides Z_1 (each is as long as the series)
         z = block_means(x, int(m), overlapping=overlapping)
         sd = z.std()
         if sd == 0:
             raise AnalysisError(f"sum_variable: Z_{m} is constant")
-        zs.append((z - z.mean()) / sd)
         meas.append(z.mean() ** 2 / z.var())
+        z = (z - z.mean()) / sd
+        d, e = np.histogram(z, bins=PDF_BINS, density=True)
+        edges.append(e)
+        dens.append(d)
+        if m == 1:
+            z1 = z
+        ks.append(stats.ks_2samp(z1, z).statistic)
     rho = float(np.exp(-step / phi_c))
     r1v = float(meas[0] if r1 is None else r1)
-    ks = np.array([stats.ks_2samp(zs[0], z).statistic for z in zs])
-    return SumVariable(Ms, tuple(zs), ks, np.asarray(meas), np.asarray(kotz_shape(r1v, rho, Ms)), r1v, rho,
-                       overlapping)
+    return SumVariable(Ms, tuple(edges), tuple(dens), np.asarray(ks), np.asarray(meas),
+                       np.asarray(kotz_shape(r1v, rho, Ms)), r1v, rho, overlapping)
