@@ -365,12 +365,9 @@ def _finalize(acc: Accumulator, opts: AnalysisOptions, scene: dict[str, Any], se
     if not plan.resolved and plan.validity.reason:
         notes.append(f"uncertainties: {plan.validity.reason}")
     # 3. every stage with its uncertainties
-    corr = run_correlation(grid.tau, grid.step, plan, opts, point) if point is not None else \
-        CorrelationResult.failed("fit_failed", f"autocorrelation: {why}")
-    corr = _keep_lags(corr, max(opts.M, default=1) + 1)
-    st_phi, st_tau = acc.stationary()
-    torque = run_torque(grid.phi, grid.tau, events.phi_start, events.tau_start, st_phi, st_tau, plan, opts)
-    sumvar = run_sum_variable(grid.tau, grid.step, plan, corr, opts)
+    # 3. every stage with its uncertainties; first the two that use the likelihood grid and the base-block
+    # sums (the stages are independent: the bootstrap weights are the plan's), so that those buffers are
+    # freed before the correlation's and the spectrum's lag sums
     base = acc.base_blocks()
     fric = run_friction(fpoint, bins, base, plan, grid_tau=grid.tau, grid_v=grid.v, lik_data=lik_data,
                         inertia=rec.inertia, opts=opts, landscape_law=landscape_law, friction_law=friction_law)
@@ -381,10 +378,15 @@ def _finalize(acc: Accumulator, opts: AnalysisOptions, scene: dict[str, Any], se
         notes.append(f"velocity: {err}")
     vel = run_velocity(vpdf, grid, events, base, plan, kappa=rec.kappa, confidence=opts.confidence,
                        min_events=opts.min_events)
-    # the likelihood grid and the base-block sums are used up: free them before the spectrum's lag sums
     del lik_data, ftau, fv, base
     acc.release_friction_grid()
     acc.release_base_blocks()
+    corr = run_correlation(grid.tau, grid.step, plan, opts, point) if point is not None else \
+        CorrelationResult.failed("fit_failed", f"autocorrelation: {why}")
+    corr = _keep_lags(corr, max(opts.M, default=1) + 1)
+    st_phi, st_tau = acc.stationary()
+    torque = run_torque(grid.phi, grid.tau, events.phi_start, events.tau_start, st_phi, st_tau, plan, opts)
+    sumvar = run_sum_variable(grid.tau, grid.step, plan, corr, opts)
     land = run_landscape(grid.tau, grid.v, grid.step, fric.tau_d_fit, plan, opts, opts, rate=rec.rate,
                          window=opts.window, polyorder=opts.polyorder)
     ev = run_events(events, plan, opts, release_threshold=rec.release_threshold,
