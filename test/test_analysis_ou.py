@@ -62,6 +62,12 @@ def test_long_series_correlated_in_blocks_equals_the_direct_sums(monkeypatch: py
     d = x - x.mean()
     direct = np.array([np.dot(d[: d.size - k], d[k:]) / (d.size - k) for k in range(L + 1)])
     np.testing.assert_allclose(ac.autocorrelation(x, max_lag=L), direct / direct[0], rtol=0, atol=1e-12)
+    np.testing.assert_allclose(ac.autocovariance(x, max_lag=L), direct, rtol=0, atol=1e-12 * direct[0])
+    short = x[:4000]  # one FFT over the whole series (below the block length)
+    ds = short - short.mean()
+    np.testing.assert_allclose(ac.autocovariance(short, max_lag=50),
+                               [np.dot(ds[: ds.size - k], ds[k:]) / (ds.size - k) for k in range(51)],
+                               rtol=0, atol=1e-12 * np.var(short))
     with pytest.raises(ac.AnalysisError, match="constant"):
         ac.autocorrelation(np.full(3 * 4096, 0.25), max_lag=10)
 

@@ -8,7 +8,8 @@ from scipy.optimize import curve_fit
 
 from shear_cell.errors import AnalysisError, ParameterError
 
-__all__ = ["AutocorrelationFit", "StreamingAutocovariance", "autocorrelation", "fit_exponential_decay"]
+__all__ = ["AUTOCORR_BLOCK", "AutocorrelationFit", "StreamingAutocovariance", "autocorrelation", "autocovariance",
+           "fit_exponential_decay"]
 
 
 #: series longer than this many samples are correlated block by block (:class:`StreamingAutocovariance`):
@@ -16,13 +17,13 @@ __all__ = ["AutocorrelationFit", "StreamingAutocovariance", "autocorrelation", "
 AUTOCORR_BLOCK = 1 << 16
 
 
-def autocorrelation(x: np.ndarray, *, max_lag: int) -> np.ndarray:
-    """Normalized autocorrelation C(k) = <dx_i dx_{i+k}> / <dx^2>, k = 0..max_lag (FFT).
+def autocovariance(x: np.ndarray, *, max_lag: int) -> np.ndarray:
+    """Unbiased autocovariance <dx_i dx_{i+k}> (divided by n - k), k = 0..max_lag (FFT), in x's units squared.
 
-    Uses the unbiased lag average (divides by n - k). ``x`` is on a uniform
-    grid (e.g. the 1 mrad angle grid); lags are in grid steps. A series
-    longer than ``AUTOCORR_BLOCK`` is correlated in blocks of that length
-    (the same sums, to rounding; memory independent of the series' length).
+    ``x`` is on a uniform grid (e.g. the 1 mrad angle grid); lags are in
+    grid steps. A series longer than ``AUTOCORR_BLOCK`` is correlated in
+    blocks of that length (the same sums, to rounding; the working arrays
+    are O(block + max_lag), independent of the series' length).
     """
     x = np.asarray(x, dtype=float)
     if x.ndim != 1 or x.size < 3:
@@ -34,11 +35,23 @@ def autocorrelation(x: np.ndarray, *, max_lag: int) -> np.ndarray:
         acc = StreamingAutocovariance(max_lag)
         for lo in range(0, d.size, AUTOCORR_BLOCK):
             acc.push(d[lo:lo + AUTOCORR_BLOCK])
-        return acc.correlation()
+        return acc.covariance()
     nfft = 1 << int(np.ceil(np.log2(2 * x.size)))
     f = np.fft.rfft(d, nfft)
-    c = np.fft.irfft(f * np.conj(f), nfft)[: max_lag + 1]
+    c: np.ndarray = np.fft.irfft(f * np.conj(f), nfft)[: max_lag + 1]
     c /= (x.size - np.arange(max_lag + 1))
+    return c
+
+
+def autocorrelation(x: np.ndarray, *, max_lag: int) -> np.ndarray:
+    """Normalized autocorrelation C(k) = <dx_i dx_{i+k}> / <dx^2>, k = 0..max_lag (:func:`autocovariance`).
+
+    Raises
+    ------
+    AnalysisError
+        Too short or a constant series.
+    """
+    c = autocovariance(x, max_lag=max_lag)
     if c[0] <= 0:
         raise AnalysisError("autocorrelation: the series is constant")
     out: np.ndarray = c / c[0]
@@ -92,6 +105,20 @@ class StreamingAutocovariance:
         AnalysisError
             Fewer than 2 samples, or a constant series.
         """
+        cov = self.covariance()
+        if cov[0] <= 0:
+            raise AnalysisError("autocorrelation: the series is constant")
+        out: np.ndarray = cov / cov[0]
+        return out
+
+    def covariance(self) -> np.ndarray:
+        """Unbiased autocovariance (divided by n - k; k = 0..max_lag, limited to n - 1).
+
+        Raises
+        ------
+        AnalysisError
+            Fewer than 2 samples.
+        """
         n, L = self.n, min(self.max_lag, self.n - 1)
         if L < 1:
             raise AnalysisError("autocorrelation: fewer than 2 samples")
@@ -101,11 +128,9 @@ class StreamingAutocovariance:
         tail_rev = self._tail[::-1]
         tail_c = np.concatenate([[0.0], np.cumsum(tail_rev)])[np.minimum(k, tail_rev.size)]
         # sum_{i<n-k} x_i = S - (last k) ; sum_{i>=k} x_i = S - (first k)
-        cov = (self._lag[: L + 1] - m * ((self._sum - tail_c) + (self._sum - head_c)) + (n - k) * m * m) / (n - k)
-        if cov[0] <= 0:
-            raise AnalysisError("autocorrelation: the series is constant")
-        out: np.ndarray = cov / cov[0]
-        return out
+        cov: np.ndarray = (self._lag[: L + 1] - m * ((self._sum - tail_c) + (self._sum - head_c))
+                           + (n - k) * m * m) / (n - k)
+        return cov
 
 
 @dataclass(frozen=True)

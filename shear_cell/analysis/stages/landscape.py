@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from shear_cell.analysis.autocorrelation import AutocorrelationFit
+from shear_cell.analysis.autocorrelation import AutocorrelationFit, autocovariance
 from shear_cell.analysis.friction_fit import FrictionFit
 from shear_cell.analysis.option_fields import chain_post_init, is_int, is_pos, option, require
 from shear_cell.analysis.results import Code, Estimate
@@ -234,9 +234,6 @@ def run_landscape(grid_tau: np.ndarray, grid_v: np.ndarray, step: float, tau_d: 
 
 
 def _autocov(x: np.ndarray, nlag: int) -> np.ndarray:
-    """Unbiased autocovariance at lags 0..nlag-1 (FFT)."""
-    d = x - x.mean()
-    nfft = 1 << math.ceil(math.log2(2 * d.size))
-    f = np.fft.rfft(d, nfft)
-    c = np.fft.irfft(f * np.conj(f), nfft)[:nlag]
-    return np.asarray(c / (d.size - np.arange(nlag)))
+    """Unbiased autocovariance at lags 0..nlag-1 (:func:`~shear_cell.analysis.autocorrelation.autocovariance`:
+    in blocks for a long series)."""
+    return autocovariance(x, max_lag=nlag - 1)
