@@ -101,3 +101,25 @@ def test_hard_cases(case, scheme):
         g2 = Simulator(half, seed=1).run(duration)
         travel = g2.phi[-1] - g2.phi[0]
         assert abs(g2.phi[-1] - g1.phi[-1]) <= 0.05 * travel + 1e-9
+
+
+def test_step_bounds_lie_inside_each_schemes_stability_region():
+    # the stability function R(z) = 1 + z b^T (I - z A)^-1 1 of each explicit tableau (rk4 written out here,
+    # rk8 the kernels' DOP853 tableau): |R| <= 1 at the largest omega dt (imaginary axis, T/PERIOD_STEPS) and at
+    # the largest damping step (negative real axis, SLOPE_BOUND) the simulator accepts, with a margin
+    from shear_cell.plate.kernels import A8, B8, N8
+    from shear_cell.plate.simulator import PERIOD_STEPS, SLOPE_BOUND
+
+    tableaux = {"rk4": (np.array([[0, 0, 0, 0], [0.5, 0, 0, 0], [0, 0.5, 0, 0], [0, 0, 1.0, 0]]),
+                        np.array([1.0, 2.0, 2.0, 1.0]) / 6),
+                "rk8": (A8[:N8, :N8], B8)}
+    for scheme, (a, b) in tableaux.items():
+        def amp(z, a=a, b=b):
+            return abs(1 + z * b @ np.linalg.solve(np.eye(b.size) - z * a, np.ones(b.size)))
+        w_dt = 2 * math.pi / PERIOD_STEPS[scheme]
+        for y in np.linspace(0.0, 3.0 * w_dt, 61):  # 3x the accepted omega dt stays stable
+            assert amp(1j * y) <= 1.0 + 1e-12, (scheme, y)
+        for x in np.linspace(0.0, 1.3 * SLOPE_BOUND[scheme], 53):  # and 1.3x the accepted damping step
+            assert amp(-x) <= 1.0 + 1e-12, (scheme, x)
+        assert amp(-1.0) < 1.0 and amp(0.1j) <= 1.0
+    assert amp(-1.75 * SLOPE_BOUND["rk8"]) > 1.0  # rk8 past its interval (6.39): the bound is not vacuous

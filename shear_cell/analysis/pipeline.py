@@ -364,7 +364,6 @@ def _finalize(acc: Accumulator, opts: AnalysisOptions, scene: dict[str, Any], se
     plan = plan_for(lo, hi, max(phis) if phis else math.nan, opts, int(useed))
     if not plan.resolved and plan.validity.reason:
         notes.append(f"uncertainties: {plan.validity.reason}")
-    # 3. every stage with its uncertainties
     # 3. every stage with its uncertainties; first the two that use the likelihood grid and the base-block
     # sums (the stages are independent: the bootstrap weights are the plan's), so that those buffers are
     # freed before the correlation's and the spectrum's lag sums
