@@ -57,8 +57,8 @@ from shear_cell.scenes.spec import Scene, SchemeName
 
 BENCH_PROTOCOL = 1
 SCHEMES = ("euler", "rk2", "rk4", "rk8")
-#: measured orders use errors at least this factor above the rounding floor (the smallest error any
-#: scheme reaches for that quantity)
+#: measured orders use errors at least this factor above the rounding floor (over the schemes, the smallest
+#: median error of a scheme's three finest runs: :func:`_orders`)
 FLOOR_FACTOR = 10.0
 #: fewest such runs an order is fitted to
 MIN_ORDER_POINTS = 3
@@ -148,17 +148,20 @@ def _evaluation_cause(ivp: list[dict]) -> str:
         return (f"{r['ours_events_evaluations'] / r['events_evaluations']:.3g} at {r['method']} rtol "
                 f"{r['rtol']:g} (ratio {r['events_ratio']:.3g}x, ours {r['ours_events_scheme']} s)")
 
-    o4 = [r["events_ratio_order4"] for r in ivp if math.isfinite(r["events_ratio_order4"])]
-    low4 = min((r for r in ivp if math.isfinite(r["events_ratio_order4"])), key=lambda r: r["events_ratio_order4"])
+    pts4 = [r for r in ivp if math.isfinite(r["events_ratio_order4"])]
+    o4 = [r["events_ratio_order4"] for r in pts4]
+    without = (f"Without rk8 (the schemes up to rk4, side by side in this run) the ratio is {min(o4):.3g}-"
+               f"{max(o4):.3g}x (median {np.median(o4):.3g}x), lowest at "
+               f"{min(pts4, key=lambda r: r['events_ratio_order4'])['method']} rtol "
+               f"{min(pts4, key=lambda r: r['events_ratio_order4'])['rtol']:g}." if pts4
+               else "Without rk8: not resolved (no comparable point).")
     return (f"Why the ratio is what it is (measured in the same runs): one right-hand-side evaluation "
             f"costs solve_ivp {theirs * 1e6:.3g} us (median; a Python callback and its step control) and our "
             f"kernel {ours * 1e9:.3g} ns (CPU over stages x steps of the slips, a lower bound on our evaluations), "
             f"{theirs / ours:.3g}x less. The speed ratio is that factor divided by the ratio of our evaluations to "
             f"solve_ivp's for the same error: {more(high)}; {more(low)}. At tight tolerances solve_ivp's "
             "adaptive order 8 takes long steps; rk8 (the same order-8 formula at a fixed step of at most T/10, 12 "
-            "evaluations a step) matches it there. Without rk8 (the schemes up to rk4, side by side in this run) "
-            f"the ratio is {min(o4):.3g}-{max(o4):.3g}x (median {np.median(o4):.3g}x), lowest at {low4['method']} "
-            f"rtol {low4['rtol']:g}." if o4 else "")
+            f"evaluations a step) matches it there. {without}")
 
 
 def _evaluations(run: StickSlipRun, scheme: str, dt: float) -> int:
