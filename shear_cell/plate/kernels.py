@@ -211,12 +211,17 @@ def _td(law: int, tau0: float, gam: float, w0: float, v: float) -> float:
 @kernel(inline=True)
 def _rates(m: Model, drv: DriveArrays, kseg: int, tt: float, si: float, vi: float,
            ts: float) -> tuple[float, float, float]:
-    """(s', phi', v') at time ``tt`` in drive segment ``kseg``; as in rk4, a trial
-    stage with v < 0 does not move the plate backwards (phi' = max(v, 0))."""
+    """(s', phi', v') of a Runge-Kutta stage at time ``tt`` in drive segment ``kseg``, with tau_s = ``ts``.
+
+    A trial stage with v < 0 (only possible just before a located stop) does
+    not move the plate backwards: its position rate is max(v, 0) (and the
+    stretch rate omega_D - max(v, 0)), its friction the C1 continuation.
+    Identical to the plain right-hand side while v >= 0.
+    """
     rate = max(vi, 0.0)
     w = drv.wk[kseg] + drv.sk[kseg] * (tt - drv.tk[kseg])
     return (w - rate, rate,
-            (m.kappa * si - _td(m.law, m.fp[0], m.fp[1], m.fp[2], vi) - ts) / m.inertia)
+            (m.kappa * si - _td(m.law, m.fp[0], m.fp[1], m.fp[2], vi) - ts) * (1.0 / m.inertia))
 
 
 @kernel(inline=True)
@@ -363,41 +368,28 @@ def slip_step(m: Model, drv: DriveArrays, land: LandscapeState, h: float, t: flo
         return s + dth - h * v1, phi + h * v1, v1
     if m.scheme == RK8:
         return _rk8_step(m, drv, land, h, t, s, phi, v, kseg, ts0, slot)
-    # explicit Runge-Kutta on y = (s, phi, v); a trial stage with v < 0 (only
-    # possible just before a located stop) does not move the plate backwards:
-    # its position rate is max(v, 0) (and the stretch rate omega_D - max(v, 0)),
-    # its friction the C1 continuation. Identical to classical RK while v >= 0.
-    w_m = wseg + sig * (t + 0.5 * h - t0k)
-    k1p = max(v, 0.0)
-    k1s = w_a - k1p
-    k1v = (kappa * s - _td(law, tau0, gam, w0, v) - ts) * inv_i
+    # explicit Runge-Kutta on y = (s, phi, v), the stage rates by _rates
+    k1s, k1p, k1v = _rates(m, drv, kseg, t, s, v, ts)
     s2 = s + 0.5 * h * k1s
     p2 = phi + 0.5 * h * k1p
     v2 = v + 0.5 * h * k1v
-    k2p = max(v2, 0.0)
-    k2s = w_m - k2p
     if noisy:
         ts = evaluate_slot(land, p2, slot)
-    k2v = (kappa * s2 - _td(law, tau0, gam, w0, v2) - ts) * inv_i
+    k2s, k2p, k2v = _rates(m, drv, kseg, t + 0.5 * h, s2, v2, ts)
     if m.scheme == RK2:
         return s + h * k2s, phi + h * k2p, v + h * k2v
-    w_b = wseg + sig * (t + h - t0k)
     s3 = s + 0.5 * h * k2s
     p3 = phi + 0.5 * h * k2p
     v3 = v + 0.5 * h * k2v
-    k3p = max(v3, 0.0)
-    k3s = w_m - k3p
     if noisy:
         ts = evaluate_slot(land, p3, slot)
-    k3v = (kappa * s3 - _td(law, tau0, gam, w0, v3) - ts) * inv_i
+    k3s, k3p, k3v = _rates(m, drv, kseg, t + 0.5 * h, s3, v3, ts)
     s4 = s + h * k3s
     p4 = phi + h * k3p
     v4 = v + h * k3v
-    k4p = max(v4, 0.0)
-    k4s = w_b - k4p
     if noisy:
         ts = evaluate_slot(land, p4, slot)
-    k4v = (kappa * s4 - _td(law, tau0, gam, w0, v4) - ts) * inv_i
+    k4s, k4p, k4v = _rates(m, drv, kseg, t + h, s4, v4, ts)
     c = h / 6.0
     return (s + c * (k1s + 2.0 * k2s + 2.0 * k3s + k4s),
             phi + c * (k1p + 2.0 * k2p + 2.0 * k3p + k4p),
