@@ -81,6 +81,21 @@ def test_replicate_autocovariances_memory_does_not_grow_with_the_number_of_block
     assert peak_long - peak_short < 1.5 * (long.nbytes - short.nbytes)
 
 
+def test_replicate_autocovariances_memory_does_not_grow_with_the_number_of_batches() -> None:
+    """The batch buffers are allocated once and reused: 40 replicates in 5 batches of 8 rows take the memory
+    of one batch of 8 (a new batch allocated while the last one is still held would add a third more)."""
+    nlag, rows = 4096, 8
+    x = _ar1(40_000, 0.99, 4)
+    span = (x.size - 1) * 1e-3
+    many = plan_blocks(0.0, span, span / 50.0 * 0.999, replicates=40, seed=1, max_blocks=10)
+    one = plan_blocks(0.0, span, span / 50.0 * 0.999, replicates=rows, seed=1, max_blocks=10)
+    assert many.count == one.count == 10
+    batch = rows * nlag * 8
+    peak_many, peak_one = _peak_bytes(x, many, nlag, rows), _peak_bytes(x, one, nlag, rows)
+    assert peak_one > 3 * batch                       # the three (rows, nlag) buffers are there
+    assert peak_many < peak_one + 0.25 * batch
+
+
 def _encoder(seed: int, n: int, rate: float = 1000.0):
     """Stick-slip-like plate motion (bursts of velocity), quantized encoder angles (rad)."""
     rng = np.random.default_rng(seed)

@@ -129,8 +129,10 @@ def replicate_autocovariances(x: np.ndarray, plan: BlockPlan, nlag: int,
     the rows of the plan's weights (NaN where a lag has no pair), without
     the (blocks, nlag) table of per-block lag sums: each block's lagged
     products (one FFT) are added into the batch's sums straight away and
-    recomputed for the next batch. Memory O(rows nlag), independent of the
-    number of blocks (which grows with the record up to ``max_blocks``).
+    recomputed for the next batch. The yielded array is a buffer reused by
+    the next batch (copy what is kept): the working memory is three
+    (rows, nlag) buffers whatever the record's length and number of blocks
+    (which grows with the record up to ``max_blocks``), allocated once.
     """
     x = np.asarray(x, dtype=float)
     n = x.size
@@ -140,21 +142,26 @@ def replicate_autocovariances(x: np.ndarray, plan: BlockPlan, nlag: int,
     d = x - float(x.mean())
     edges = plan.bounds(n)
     lags = np.arange(J + 1)
-    for lo in range(0, plan.replicates, max(1, int(rows))):
-        W = plan.weights[lo:lo + max(1, int(rows))]
-        s = np.zeros((W.shape[0], J + 1))
-        nj = np.zeros((W.shape[0], J + 1))
+    rows = max(1, int(rows))
+    shape = (min(rows, plan.replicates), J + 1)
+    s_buf, n_buf, t_buf = np.empty(shape), np.empty(shape), np.empty(shape)
+    for lo in range(0, plan.replicates, rows):
+        W = plan.weights[lo:lo + rows]
+        k = W.shape[0]
+        s, nj, tmp = s_buf[:k], n_buf[:k], t_buf[:k]
+        s.fill(0.0)
+        nj.fill(0.0)
         for b in range(edges.size - 1):
             start, end = int(edges[b]), int(edges[b + 1])
-            w = W[:, b]
+            w = W[:, b, None]
             if end <= start or not w.any():
                 continue
             cc = block_lag_products(d, start, end, J)
-            s[:, :cc.size] += w[:, None] * cc
-            nj += w[:, None] * np.maximum(np.minimum(end, n - lags) - start, 0)
+            m = cc.size
+            s[:, :m] += np.multiply(w, cc, out=tmp[:, :m])
+            nj += np.multiply(w, np.maximum(np.minimum(end, n - lags) - start, 0), out=tmp)
         with np.errstate(invalid="ignore", divide="ignore"):
-            s /= nj
-        del nj
+            np.divide(s, nj, out=s)
         yield lo, s
 
 
