@@ -233,8 +233,20 @@ def test_kept_series_events_and_grids_equal_a_single_pass() -> None:
     whole, chunked = _fed(t, th, ph, t.size), _fed(t, th, ph, 7_001)
     a, b = whole.series(), chunked.series()
     assert len(a) > 1000
-    for name in ("phi", "t", "tau", "v", "stretch"):
+    for name in ("phi", "tau", "v"):
         assert np.array_equal(getattr(a, name), getattr(b, name)), name
+    for name in ("t", "stretch"):
+        assert np.array_equal(getattr(whole.stretch_series(), name), getattr(chunked.stretch_series(), name)), name
+    # the grid angles are not kept: computed, they are the resampler's k * step on consecutive k
+    step = whole.grid_step
+    grid = whole.grid.__class__(step, 3)
+    est = whole.est.__class__(0.36, 0.01, 51, 3, 1000.0)
+    e = est.push(t, th, ph)
+    tail = est.flush()
+    direct = np.concatenate([grid.push(e.phi, e.t, e.tau, e.v, e.stretch).phi,
+                             grid.push(tail.phi, tail.t, tail.tau, tail.v, tail.stretch).phi])
+    assert np.array_equal(a.phi, direct)
+    assert a.angle(0) == direct[0] and a.angle(-1) == direct[-1] and a.angle(7) == direct[7]
     ea, eb = whole.slip_events(), chunked.slip_events()
     assert len(ea) > 5 and len(ea) == len(eb)
     for name in ("t_start", "duration", "size", "torque_drop", "peak_velocity", "phi_start", "tau_start", "tau_end"):
@@ -261,11 +273,71 @@ def test_what_is_kept_does_not_grow_the_malloc_heap(chunk: int) -> None:
             traced = tracemalloc.get_traced_memory()[0]
         finally:
             tracemalloc.stop()
-        s = acc.series()
-        kept = sum(x.nbytes for x in (s.phi, s.t, s.tau, s.v, s.stretch, *acc.friction_grid()[:2],
+        s, d = acc.series(), acc.stretch_series()
+        kept = sum(x.nbytes for x in (s.tau, s.v, d.t, d.stretch, *acc.friction_grid()[:2],
                                       *acc.stationary()))
         kept += sum(p.nbytes for _, p in acc._binned.pieces)
         sizes[n] = (traced, kept)
     (t_short, k_short), (t_long, k_long) = sizes[40_000], sizes[400_000]
     assert k_long - k_short > 500_000                       # the kept arrays grew by most of an MB
     assert t_long - t_short < 0.1 * (k_long - k_short), sizes
+
+
+def test_mean_velocity_without_slips_from_the_stretch_series_and_the_computed_grid_angles() -> None:
+    """Steady sliding (no slip events): the fallback window from the stretch's median to the end gives the
+    drive velocity, within its stretch bound, from the released-after-use StretchSeries and AngleSeries.angle."""
+    from shear_cell.analysis.stages.record import AngleSeries, StretchSeries
+    from shear_cell.analysis.stages.velocity import mean_velocity
+    from shear_cell.statistics import SlipEvents
+
+    omega, step = 0.02, 1e-3
+    rng = np.random.default_rng(8)
+    k = np.arange(1000, 21_000)
+    phi = k * step
+    stretch = 0.3 * (1 - np.exp(-phi / 0.5)) + 1e-4 * rng.standard_normal(k.size)   # the spring loads, then holds
+    t = (phi + stretch) / omega                                   # theta_D = omega t = phi + stretch
+    grid = AngleSeries(np.zeros(k.size), np.full(k.size, omega), step, int(k[0]))
+    assert np.array_equal(grid.phi, phi) and grid.angle(-1) == phi[-1]
+    est = mean_velocity(grid, StretchSeries(t, stretch), SlipEvents.empty(), kappa=0.36, confidence=0.95,
+                        min_events=5)
+    assert est.validity.err_method == "stretch_bound"
+    assert abs(est.value - omega) < 3 * est.err and est.err < 1e-3 * omega
+
+
+_HOLES = """
+import numpy as np
+from shear_cell.analysis.heap import release_free_heap
+
+def rss():
+    with open("/proc/self/statm") as f:
+        return int(f.read().split()[1]) * 4096
+
+np.ones(2**20)                    # an 8 MB array freed: glibc raises its mmap threshold above 512 kB
+big, keep = [], []
+for i in range(40):               # 40 x 512 kB from the heap, each pinned by a small array allocated after it
+    big.append(np.ones(65_536))
+    keep.append(np.ones(200 + i))     # 1.6 kB: from malloc (numpy caches data below 1 kB)
+before = rss()
+del big
+freed = rss()
+trimmed = release_free_heap()
+print(before - freed, freed - rss(), trimmed)
+"""
+
+
+def test_release_free_heap_returns_the_holes_that_freed_arrays_leave() -> None:
+    """Arrays freed between live ones leave holes in the malloc heap that stay resident; malloc_trim gives
+    them back (in a fresh interpreter; skipped without malloc_trim). Measured here: free() returns 16 of the
+    20 MB, malloc_trim 5 MB more."""
+    import subprocess
+    import sys
+
+    from shear_cell.analysis.heap import _malloc_trim
+
+    if _malloc_trim() is None:
+        pytest.skip("no malloc_trim in this C library")
+    out = subprocess.run([sys.executable, "-c", _HOLES], capture_output=True, text=True, check=True).stdout.split()
+    by_free, by_trim, trimmed = int(out[-3]), int(out[-2]), out[-1]
+    assert by_free < 20 * 2**20, out      # free() leaves some of the 40 x 512 kB resident ...
+    assert by_trim > 2 * 2**20, out       # ... malloc_trim returns them (a no-op would return ~0)
+    assert trimmed == "True"

@@ -28,6 +28,7 @@ import numpy as np
 from shear_cell.analysis.autocorrelation import AutocorrelationFit
 from shear_cell.analysis.bootstrap import BiasCorrection, BootstrapCorrector, GridFit, Simulate, corrector_for
 from shear_cell.analysis.friction_fit import FrictionFit, LikelihoodFit
+from shear_cell.analysis.heap import release_free_heap
 from shear_cell.analysis.options import AnalysisOptions
 from shear_cell.analysis.spectrum import SpectrumFit
 from shear_cell.analysis.stages.correlation import CorrelationResult, correlation_point, run_correlation
@@ -188,7 +189,7 @@ class AnalysisResults:
 
     @property
     def grid_phi(self) -> np.ndarray:
-        """Grid angles (rad)."""
+        """Grid angles (rad), computed at each call (``AngleSeries.phi``)."""
         return self.grid.phi
 
     @property
@@ -342,6 +343,7 @@ def _finalize(acc: Accumulator, opts: AnalysisOptions, scene: dict[str, Any], se
               bias_corrector: BootstrapCorrector | None) -> AnalysisResults:
     """Point estimates that size the blocks first (phi_c of tau and of tau_s), then every stage."""
     notes: list[str] = []
+    release_free_heap()   # what the record's chunks freed (shear_cell.analysis.heap); again once buffers are dropped
     rec, grid, events = acc.record(), acc.series(), acc.slip_events()
     landscape_law, friction_law = scene.get("scene.landscape.law"), scene.get("scene.friction.law")
     # 1. point estimates: correlation of the torque, friction fits (values), tau_s and its correlation
@@ -359,7 +361,7 @@ def _finalize(acc: Accumulator, opts: AnalysisOptions, scene: dict[str, Any], se
     point_s = _point_phi_c(grid.tau - tau_d.tau_d(grid.v), grid.step, opts)[0] if tau_d is not None else None
     # 2. the blocks: several of the longest correlation angle measured
     phis = [p.phi_c for p in (point, point_s) if p is not None and p.phi_c > 0]
-    lo, hi = (float(grid.phi[0]), float(grid.phi[-1])) if len(grid) else (rec.phi_first, rec.phi_first)
+    lo, hi = (grid.angle(0), grid.angle(-1)) if len(grid) else (rec.phi_first, rec.phi_first)
     useed = opts.uncertainty_seed if opts.uncertainty_seed is not None else (seed if seed is not None else 0)
     plan = plan_for(lo, hi, max(phis) if phis else math.nan, opts, int(useed))
     if not plan.resolved and plan.validity.reason:
@@ -375,19 +377,25 @@ def _finalize(acc: Accumulator, opts: AnalysisOptions, scene: dict[str, Any], se
     except AnalysisError as err:
         vpdf = None
         notes.append(f"velocity: {err}")
-    vel = run_velocity(vpdf, grid, events, base, plan, kappa=rec.kappa, confidence=opts.confidence,
-                       min_events=opts.min_events)
+    vel = run_velocity(vpdf, grid, acc.stretch_series(), events, base, plan, kappa=rec.kappa,
+                       confidence=opts.confidence, min_events=opts.min_events)
     del lik_data, ftau, fv, base
     acc.release_friction_grid()
     acc.release_base_blocks()
+    acc.release_stretch_series()
+    release_free_heap()
+    # then the landscape, the stage with the largest working set (the spectrum's replicate batches), before
+    # the others' results (the correlation's lag table, the torque PDFs) are held
+    land = run_landscape(grid.tau, grid.v, grid.step, fric.tau_d_fit, plan, opts, opts, rate=rec.rate,
+                         window=opts.window, polyorder=opts.polyorder)
+    release_free_heap()
     corr = run_correlation(grid.tau, grid.step, plan, opts, point) if point is not None else \
         CorrelationResult.failed("fit_failed", f"autocorrelation: {why}")
     corr = _keep_lags(corr, max(opts.M, default=1) + 1)
+    release_free_heap()
     st_phi, st_tau = acc.stationary()
     torque = run_torque(grid.phi, grid.tau, events.phi_start, events.tau_start, st_phi, st_tau, plan, opts)
     sumvar = run_sum_variable(grid.tau, grid.step, plan, corr, opts)
-    land = run_landscape(grid.tau, grid.v, grid.step, fric.tau_d_fit, plan, opts, opts, rate=rec.rate,
-                         window=opts.window, polyorder=opts.polyorder)
     ev = run_events(events, plan, opts, release_threshold=rec.release_threshold,
                     sample_period=1.0 / rec.rate if rec.rate > 0 else math.nan)
     notes += ([sumvar.note] if sumvar.note else []) + list(fric.notes) + list(land.notes)

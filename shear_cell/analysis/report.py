@@ -721,11 +721,12 @@ def _event_segments(d: _Data, n_max: int = 40) -> list[tuple[np.ndarray, np.ndar
     r = d.res
     ev = r.events
     out: list[tuple[np.ndarray, np.ndarray]] = []
-    if r.grid_phi.size == 0 or len(ev) == 0:
+    if len(r.grid) == 0 or len(ev) == 0:
         return out
+    phi = r.grid_phi
     pick = np.unique(np.linspace(0, len(ev) - 1, min(n_max, len(ev))).astype(int))
     for p0, size in zip(ev.phi_start[pick], ev.size[pick], strict=True):
-        i0, i1 = np.searchsorted(r.grid_phi, [p0, p0 + size])
+        i0, i1 = np.searchsorted(phi, [p0, p0 + size])
         if i1 - i0 >= 3:
             out.append((r.grid_v[i0:i1], r.grid_tau[i0:i1]))
     return out
@@ -757,7 +758,7 @@ def _fig_events_torque_velocity(d: _Data) -> tuple[Figure, str] | None:
 
 def _fig_landscape_angle(d: _Data) -> tuple[Figure, str] | None:
     r = d.res
-    if r.grid_phi.size < 10:
+    if len(r.grid) < 10:
         return None
     phi = r.grid_phi
     pc = d.est("autocorrelation.phi_c")

@@ -7,6 +7,7 @@ S(k = 2 pi f) = P(f) / 2.
 """
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 
 import numpy as np
@@ -59,12 +60,18 @@ def angle_spectrum(x: np.ndarray, *, step: float, nperseg: int = 32768) -> Spect
     return Spectrum(2 * np.pi * f[1:], P[1:] / 2, nseg)
 
 
+@functools.lru_cache(maxsize=4)
 def hann_lag_window(n: int) -> np.ndarray:
-    """Lag window of Welch's estimate with an n-point Hann segment: W_j = sum_m w_m w_{m+j} / sum_m w_m^2, j < n."""
+    """Lag window of Welch's estimate with an n-point Hann segment: W_j = sum_m w_m w_{m+j} / sum_m w_m^2, j < n.
+
+    Read-only and cached by ``n``: the bootstrap's replicate spectra all use the window of the data's.
+    """
     w = get_window("hann", n)
     f = np.fft.rfft(w, 2 * n)
     ac = np.fft.irfft(f * np.conj(f), 2 * n)[:n]
-    return np.asarray(ac / ac[0])
+    out = np.asarray(ac / ac[0])
+    out.flags.writeable = False
+    return out
 
 
 def lag_window_spectrum(c: np.ndarray, *, step: float, n_total: int) -> Spectrum:

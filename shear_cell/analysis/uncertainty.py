@@ -364,13 +364,16 @@ class LagSums:
         return out
 
 
-def block_lag_products(d: np.ndarray, start: int, end: int, max_lag: int) -> np.ndarray:
-    """sum_i d_i d_{i+j} over i in [start, end) with i + j < len(d), for j = 0..max_lag (fewer near the end).
+def block_lag_products(d: np.ndarray, start: int, end: int, max_lag: int, *, mean: float = 0.0) -> np.ndarray:
+    """sum_i c_i c_{i+j} over i in [start, end) with i + j < len(d), for j = 0..max_lag (fewer near the end),
+    where c = d - ``mean`` (centred slice by slice: no centred copy of the whole series).
 
     One FFT cross-correlation of the block against the block and the next ``max_lag`` points.
     """
     seg = d[start: min(end + max_lag, d.size)]
-    blk = d[start:end]
+    if mean != 0.0:
+        seg = seg - mean
+    blk = seg[:end - start]
     nfft = 1 << math.ceil(math.log2(seg.size + blk.size))
     cc = np.fft.irfft(np.conj(np.fft.rfft(blk, nfft)) * np.fft.rfft(seg, nfft), nfft)
     out: np.ndarray = cc[: min(max_lag + 1, seg.size)]

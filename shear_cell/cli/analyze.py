@@ -204,7 +204,7 @@ def _analyze(args: argparse.Namespace, opts: Any, joints: tuple[str, str], out: 
             report = write_report(res, out, title=f"shear_cell analysis of {args.bag}")
     except OSError as err:
         raise ParameterError("--out", str(out), f"a directory with room for the results ({err})") from err
-    print(f"analysed {res.n_samples} samples ({res.duration:g} s, {res.grid_phi.size} grid points)")
+    print(f"analysed {res.n_samples} samples ({res.duration:g} s, {len(res.grid)} grid points)")
     for line in summary_lines(res):
         print(f"  {line}")
     print(f"results: {results}")

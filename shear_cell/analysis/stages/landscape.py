@@ -139,7 +139,7 @@ def replicate_autocovariances(x: np.ndarray, plan: BlockPlan, nlag: int,
     J = int(min(nlag - 1, n - 1))
     if J < 1:
         raise ParameterError("replicate_autocovariances.nlag", nlag, f"an integer in [2, {n}]")
-    d = x - float(x.mean())
+    mean = float(x.mean())
     edges = plan.bounds(n)
     lags = np.arange(J + 1)
     rows = max(1, int(rows))
@@ -156,7 +156,7 @@ def replicate_autocovariances(x: np.ndarray, plan: BlockPlan, nlag: int,
             w = W[:, b, None]
             if end <= start or not w.any():
                 continue
-            cc = block_lag_products(d, start, end, J)
+            cc = block_lag_products(x, start, end, J, mean=mean)   # centred block by block, no copy of x
             m = cc.size
             s[:, :m] += np.multiply(w, cc, out=tmp[:, :m])
             nj += np.multiply(w, np.maximum(np.minimum(end, n - lags) - start, 0), out=tmp)

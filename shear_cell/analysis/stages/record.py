@@ -5,8 +5,11 @@ the slip detector, velocity histogram, velocity-binned torque sums,
 stationary points, resampling on the plate-angle grid) runs chunk by chunk
 with bounded state, so memory does not grow with the bag's duration except
 for what is kept, which grows with the plate travel, not with the samples:
-the series on the plate-angle grid (angle, time, torque, velocity, spring
-stretch: 40 bytes per grid step, 40 MB per 1000 rad at 1 mrad), the
+the series on the plate-angle grid (torque and velocity, 16 bytes per grid
+step, 16 MB per 1000 rad at 1 mrad; the grid angle itself is k * step and
+is not stored), the time and spring stretch there for the mean velocity
+(:class:`StretchSeries`, 16 more bytes per grid step, released once the
+velocity stage has used them), the
 likelihood grid (torque and velocity in float32: 8 bytes per
 ``friction_grid_step``, 40 MB per 1000 rad at 0.2 mrad), the event list
 and stationary points, and per-sample sums on short plate-angle "base
@@ -35,7 +38,8 @@ from shear_cell.estimator import StreamingAngleResampler, StreamingTorqueEstimat
 from shear_cell.statistics import SlipEvents, StreamingSlipDetector
 from shear_cell.statistics.threshold import velocity_noise_floor
 
-__all__ = ["BASE_BLOCK_STEPS", "Accumulator", "AngleSeries", "EstimatorOptions", "RecordInfo", "slip_threshold"]
+__all__ = ["BASE_BLOCK_STEPS", "Accumulator", "AngleSeries", "EstimatorOptions", "RecordInfo", "StretchSeries",
+           "slip_threshold"]
 
 #: per-sample sums are kept on plate-angle base blocks of this many grid steps
 BASE_BLOCK_STEPS = 50
@@ -98,33 +102,51 @@ def slip_threshold(opts: EstimatorOptions, resolution: float | None, rate: float
 
 @dataclass(frozen=True)
 class AngleSeries:
-    """Series on the uniform plate-angle grid.
+    """Series on the uniform plate-angle grid phi_k = k step, k = first, first + 1, ...
 
     Attributes
     ----------
-    phi : ndarray
-        Grid angles k * step (rad).
     tau : ndarray
         Estimated torque (N m).
     v : ndarray
         Estimated plate velocity (rad/s).
     step : float
         Grid step (rad).
-    t : ndarray
-        Time the plate first reached each grid angle (s).
-    stretch : ndarray
-        Smoothed spring stretch theta_D - phi there (rad).
+    first : int
+        k of the first grid angle.
+
+    The grid angles (:attr:`phi`, rad) are computed when asked for, as the
+    resampler computes them (``k * step``, the same floats), not stored.
     """
 
-    phi: np.ndarray
     tau: np.ndarray
     v: np.ndarray
     step: float
-    t: np.ndarray
-    stretch: np.ndarray
+    first: int = 0
 
     def __len__(self) -> int:
-        return int(self.phi.size)
+        return int(self.tau.size)
+
+    @property
+    def phi(self) -> np.ndarray:
+        """Grid angles k step (rad), a new array at each call."""
+        return np.arange(self.first, self.first + len(self)) * self.step
+
+    def angle(self, i: int) -> float:
+        """Grid angle of point ``i`` (rad; negative ``i`` from the end, as indexing)."""
+        n = len(self)
+        if not -n <= i < n:
+            raise IndexError(f"grid point {i} of {n}")
+        return float((self.first + (i % n)) * self.step)
+
+
+@dataclass(frozen=True)
+class StretchSeries:
+    """Time (s) and smoothed spring stretch theta_D - phi (rad) at each grid angle of the
+    :class:`AngleSeries` (same length): what the mean velocity's fallback window uses."""
+
+    t: np.ndarray
+    stretch: np.ndarray
 
 
 @dataclass(frozen=True)
@@ -321,7 +343,8 @@ class Accumulator:
         self.vel = StreamingVelocityHistogram(threshold=self.thr)
         self.fric = BinnedMeans(friction_edges)
         self.events = {f: _Column(np.float64) for f in _EVENT_FIELDS}
-        self.g_phi, self.g_tau, self.g_v, self.g_t, self.g_s = (_Column(np.float64) for _ in range(5))
+        self.g_tau, self.g_v, self.g_t, self.g_s = (_Column(np.float64) for _ in range(4))
+        self.g_first = 0   # k of the first grid angle k * grid_step
         self.stat_tau = _Column(np.float64)
         self.stat_phi = _Column(np.float64)
         self._carry: tuple[float, float, bool, float, float] | None = None   # t, acc, moving, tau, phi
@@ -375,7 +398,9 @@ class Accumulator:
         self.fric.push(e.v[moving], e.tau[moving], run[moving])
         self._base_sums(e, moving)
         g = self.grid.push(e.phi, e.t, e.tau, e.v, e.stretch)
-        self.g_phi.extend(g.phi)
+        if g.phi.size and self.g_tau.n == 0:
+            # the resampler's angles are k * step for consecutive k: the first k is all there is to keep
+            self.g_first = int(np.rint(g.phi[0] / self.grid_step))
         self.g_tau.extend(g.values[0])
         self.g_v.extend(g.values[1])
         self.g_s.extend(g.values[2])
@@ -423,8 +448,16 @@ class Accumulator:
 
     def series(self) -> AngleSeries:
         """The torque and velocity on the plate-angle grid."""
-        return AngleSeries(self.g_phi.array(), self.g_tau.array(), self.g_v.array(), self.grid_step,
-                           self.g_t.array(), self.g_s.array())
+        return AngleSeries(self.g_tau.array(), self.g_v.array(), self.grid_step, self.g_first)
+
+    def stretch_series(self) -> StretchSeries:
+        """Time and spring stretch on the plate-angle grid (empty once released)."""
+        return StretchSeries(self.g_t.array(), self.g_s.array())
+
+    def release_stretch_series(self) -> None:
+        """Drop the time and stretch on the grid (once the velocity stage has used them)."""
+        self.g_t.clear()
+        self.g_s.clear()
 
     def slip_events(self) -> SlipEvents:
         """Every completed slip event."""

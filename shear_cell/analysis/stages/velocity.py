@@ -32,7 +32,7 @@ import numpy as np
 from scipy import stats
 
 from shear_cell.analysis.results import Estimate
-from shear_cell.analysis.stages.record import AngleSeries, BaseBlockSums
+from shear_cell.analysis.stages.record import AngleSeries, BaseBlockSums, StretchSeries
 from shear_cell.analysis.uncertainty import BlockPlan, interval
 from shear_cell.analysis.velocity import VelocityPDF
 from shear_cell.statistics import SlipEvents
@@ -63,8 +63,8 @@ class VelocityResult:
         return {**self.mean.flat("velocity.mean"), **self.moving_fraction.flat("velocity.moving_fraction")}
 
 
-def mean_velocity(grid: AngleSeries, events: SlipEvents, *, kappa: float, confidence: float,
-                  min_events: int) -> Estimate:
+def mean_velocity(grid: AngleSeries, drift: StretchSeries, events: SlipEvents, *, kappa: float,
+                  confidence: float, min_events: int) -> Estimate:
     """Mean plate velocity (rad/s) between statistically alike stretches (module docstring)."""
     z = float(stats.norm.ppf(0.5 + confidence / 2))
     if len(events) >= max(min_events, 3):
@@ -75,19 +75,21 @@ def mean_velocity(grid: AngleSeries, events: SlipEvents, *, kappa: float, confid
             return Estimate.make(v, err, (v - z * err, v + z * err), "stretch_bound")
     if len(grid) < 2:
         return Estimate.unresolved("no_data", f"{len(grid)} grid points: no mean velocity")
-    a = int(np.argmax(grid.stretch >= np.median(grid.stretch)))
-    dt = float(grid.t[-1] - grid.t[a])
+    a = int(np.argmax(drift.stretch >= np.median(drift.stretch)))
+    dt = float(drift.t[-1] - drift.t[a])
     if not dt > 0:
         return Estimate.unresolved("no_data", "the stretch reaches its median only at the end of the record")
-    v = float(grid.phi[-1] - grid.phi[a]) / dt
-    err = float(np.std(grid.stretch[a:])) / dt
+    v = (grid.angle(-1) - grid.angle(a)) / dt
+    err = float(np.std(drift.stretch[a:])) / dt
     return Estimate.make(v, err, (v - z * err, v + z * err), "stretch_bound")
 
 
-def run_velocity(pdf: VelocityPDF | None, grid: AngleSeries, events: SlipEvents, base: BaseBlockSums,
-                 plan: BlockPlan, *, kappa: float, confidence: float, min_events: int) -> VelocityResult:
-    """The velocity stage from the record's histogram, grid, events and per-base-block sample counts."""
-    mean = mean_velocity(grid, events, kappa=kappa, confidence=confidence, min_events=min_events)
+def run_velocity(pdf: VelocityPDF | None, grid: AngleSeries, drift: StretchSeries, events: SlipEvents,
+                 base: BaseBlockSums, plan: BlockPlan, *, kappa: float, confidence: float,
+                 min_events: int) -> VelocityResult:
+    """The velocity stage from the record's histogram, grid (with time and stretch), events and per-base-block
+    sample counts."""
+    mean = mean_velocity(grid, drift, events, kappa=kappa, confidence=confidence, min_events=min_events)
     if pdf is None or base.samples.size == 0:
         return VelocityResult(pdf, mean, Estimate.unresolved("no_data", "no velocity samples"))
     blk = plan.index(base.centres())
