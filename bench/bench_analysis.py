@@ -89,9 +89,14 @@ def main(argv: list[str] | None = None) -> int:
                     help="scene of the bag the bias correction is timed on (it needs slips past omega0)")
     ap.add_argument("--correction-duration", type=float, default=3600.0, help="simulated seconds of that bag")
     ap.add_argument("--out", type=Path, default=Path("bench/out"))
+    ap.add_argument("--from-json", type=Path, default=None,
+                    help="write the report from a bench_analysis.json of an earlier run (no measurement)")
     args = ap.parse_args(argv)
     if args.smoke:
         args.durations, args.correction_duration = [20.0, 40.0], 60.0
+    if args.from_json is not None:
+        res = json.loads(args.from_json.read_text())
+        return _report(args, res["scene"], res["rows"], res["bootstrap_correction"], res["imports_rss_MB"])
     from shear_cell.offline import simulate_to_bag
     from shear_cell.scenes import load_scene
 
@@ -131,6 +136,12 @@ def main(argv: list[str] | None = None) -> int:
     (args.out / "bench_analysis.json").write_text(json.dumps({"scene": args.scene, "rows": rows,
                                                                "bootstrap_correction": corr,
                                                                "imports_rss_MB": base_rss}, indent=1) + "\n")
+    return _report(args, args.scene, rows, corr, base_rss)
+
+
+def _report(args: argparse.Namespace, scene: str, rows: list[dict[str, Any]], corr: dict[str, Any] | None,
+            base_rss: float) -> int:
+    """The report section (tables, text, target) from the measured rows."""
     table = benchlib.md_table(
         ["simulated s", "samples", "plate travel (rad)", "slip events", "bag MB", "analysis CPU s", "samples / CPU s",
          "peak RSS MB", "RSS over imports MB", "block bootstrap"],
@@ -159,21 +170,24 @@ def main(argv: list[str] | None = None) -> int:
                 f"{per_rad:.0f} kB per rad of plate travel, {per_ks:.2f} MB per 1000 simulated s: "
                 f"{'flat' if flat else 'NOT flat'} (flat: within {100 * FLAT_TOLERANCE:.0f} % of the "
                 f"{a['duration_s']:g} s bag; {both}). Step by step: {steps}. "
-                "What grows (measured stage by stage on the 1 h and 8 h bags: bench/README.md, \"Analysis "
-                "memory\") is the resident memory the record stage leaves, which grows with the plate angle, "
-                "not with the samples: the buffers it keeps (the module docstring of "
-                "`shear_cell/analysis/stages/record.py` lists them and their bytes per rad; the 1 mrad grid "
-                "series alone are 40 B per grid step, 40 kB/rad) and heap pages that the per-chunk work and the "
-                "bag reader's chunk index freed but malloc keeps; and the landscape stage's working arrays over "
-                "the whole angle grid. The autocorrelation is computed in blocks, and the likelihood grid and "
-                "the base-block sums are freed before the correlation's lag tables.")
+                "Where the peak is and what grows (measured stage by stage on the 1 h and 8 h bags: "
+                "bench/README.md, \"Analysis speed and memory\"): the peak is in the landscape stage's spectrum "
+                "bootstrap, whose replicate batches (three buffers of 2^20 values) are the same at every length; "
+                "what is held there grows with the plate travel, not with the samples: the torque and velocity "
+                "on the 1 mrad grid (16 B per grid step), tau_s (8 B), the slip events and stationary points "
+                "(`shear_cell/analysis/stages/record.py` lists what the record stage keeps), and the spectrum's "
+                "segment grows with the record up to `welch_nperseg` grid steps, and with it the FFTs of each "
+                "replicate's fit. The grid angles are computed, not kept; the time and stretch on the grid are "
+                "freed after the velocity stage, the likelihood grid and the base-block sums after the friction "
+                "stage; the heap's free pages are returned to the system between stages "
+                "(`shear_cell/analysis/heap.py`).")
     corr_text = (f" The bootstrap bias correction of the likelihood (one more simulation and analysis of a record "
                  f"of the same length) is timed on a {corr['duration_s']:g} s bag of "
                  f"`{corr['scene']}` ({corr['samples']} "
                  f"samples): the analysis takes {corr['cpu_without_s']:.1f} s CPU without it and "
                  f"{corr['cpu_with_s']:.1f} s with it ({'ran' if corr['ran'] else 'did not run'}), i.e. the "
                  f"correction costs {corr['correction_cpu_s']:.1f} s." if corr else "")
-    body = (f"`analyze_bag` on MCAP bags of the `{args.scene}` scene (1 kHz encoder among every recorded topic), "
+    body = (f"`analyze_bag` on MCAP bags of the `{scene}` scene (1 kHz encoder among every recorded topic), "
             f"each in a fresh process, without the likelihood's bootstrap bias correction; CPU seconds "
             f"(`time.process_time`) and peak resident memory (`VmHWM` of the child's own process image: "
             f"`ru_maxrss` would keep the parent's memory at the fork; the imports alone take "
