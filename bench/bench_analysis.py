@@ -24,6 +24,7 @@ Usage::
 
     nice -n 10 python bench/bench_analysis.py [--durations 900 3600 14400 28800] [--scene paper]
         [--correction-scene recovery] [--correction-duration 3600] [--smoke] [--report DIR]
+    python bench/bench_analysis.py --from-json OUT/bench_analysis.json --report DIR   # report only
 """
 from __future__ import annotations
 
@@ -145,7 +146,7 @@ def _report(args: argparse.Namespace, scene: str, rows: list[dict[str, Any]], co
     table = benchlib.md_table(
         ["simulated s", "samples", "plate travel (rad)", "slip events", "bag MB", "analysis CPU s", "samples / CPU s",
          "peak RSS MB", "RSS over imports MB", "block bootstrap"],
-        [[r["duration_s"], r["samples"], r["angle_rad"], r["events"], r["bag_MB"], r["cpu_s"],
+        [[round(r["duration_s"]), r["samples"], r["angle_rad"], r["events"], round(r["bag_MB"]), r["cpu_s"],
           r["samples_per_cpu_s"], r["peak_rss_MB"], r["rss_over_imports_MB"],
           "ran" if r["blocks_resolved"] else "short record"] for r in rows])
     hours = [r for r in rows if abs(r["duration_s"] - 3600.0) < 1]
@@ -176,8 +177,11 @@ def _report(args: argparse.Namespace, scene: str, rows: list[dict[str, Any]], co
                 "what is held there grows with the plate travel, not with the samples: the torque and velocity "
                 "on the 1 mrad grid (16 B per grid step), tau_s (8 B), the slip events and stationary points "
                 "(`shear_cell/analysis/stages/record.py` lists what the record stage keeps), and the spectrum's "
-                "segment grows with the record up to `welch_nperseg` grid steps, and with it the FFTs of each "
-                "replicate's fit. The grid angles are computed, not kept; the time and stretch on the grid are "
+                "segment grows with the record up to `welch_nperseg` grid steps, and with it the FFTs of its "
+                "replicate batches and fits. Of the growth at the peak, about a third is those arrays and two "
+                "thirds malloc heap pages (holes that earlier work left free and the batches' FFT temporaries "
+                "touch again; returning them between stages does not keep them out). The grid angles are "
+                "computed, not kept; the time and stretch on the grid are "
                 "freed after the velocity stage, the likelihood grid and the base-block sums after the friction "
                 "stage; the heap's free pages are returned to the system between stages "
                 "(`shear_cell/analysis/heap.py`).")
@@ -199,7 +203,10 @@ def _report(args: argparse.Namespace, scene: str, rows: list[dict[str, Any]], co
                 f"{per_rad:.0f} kB/rad)")
     targets = [benchlib.Target(11, 6, "analysis of a 1 h, 1 kHz bag", "<= 30 s of compute, memory flat in bag length",
                                measured, met, "bootstrap bias correction timed separately")]
-    benchlib.write_section(args.report, __file__, "Analysis speed and memory (bench_analysis)", body, targets=targets)
+    # a report written from an earlier run's JSON names the command that measured it
+    command = benchlib.rerun_command(__file__, ["--out", "PATH", "--report", "DIR"]) if args.from_json else None
+    benchlib.write_section(args.report, __file__, "Analysis speed and memory (bench_analysis)", body,
+                           command=command, targets=targets)
     return 0
 
 
