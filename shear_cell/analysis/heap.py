@@ -10,9 +10,11 @@ chunks happened to fragment the heap, and it grew with the bag: about 10 MB
 more after the record stage of an 8 h bag than of a 1 h bag, with the same
 live data (mallinfo2: 23 MB free in the heap against 13 MB).
 :func:`release_free_heap` returns every whole free page (``malloc_trim(0)``
-walks the heap; a few ms). A fixed mmap threshold (``mallopt``) does as much
-for the memory but cost 20 % more CPU on a 1 h bag (each large array a fresh
-mapping, its pages faulted in anew), so it is not used.
+walks the heap; a few ms). It cannot keep out the holes that a stage's own
+temporaries touch again (bench/README.md, "Analysis speed and memory"). A
+fixed mmap threshold (``mallopt``) does as much for the memory but cost 20 %
+more CPU on a 1 h bag (each large array a fresh mapping, its pages faulted
+in anew), so it is not used.
 """
 from __future__ import annotations
 

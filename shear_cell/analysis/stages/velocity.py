@@ -63,7 +63,7 @@ class VelocityResult:
         return {**self.mean.flat("velocity.mean"), **self.moving_fraction.flat("velocity.moving_fraction")}
 
 
-def mean_velocity(grid: AngleSeries, drift: StretchSeries, events: SlipEvents, *, kappa: float,
+def mean_velocity(grid: AngleSeries, stretch_series: StretchSeries, events: SlipEvents, *, kappa: float,
                   confidence: float, min_events: int) -> Estimate:
     """Mean plate velocity (rad/s) between statistically alike stretches (module docstring)."""
     z = float(stats.norm.ppf(0.5 + confidence / 2))
@@ -75,21 +75,21 @@ def mean_velocity(grid: AngleSeries, drift: StretchSeries, events: SlipEvents, *
             return Estimate.make(v, err, (v - z * err, v + z * err), "stretch_bound")
     if len(grid) < 2:
         return Estimate.unresolved("no_data", f"{len(grid)} grid points: no mean velocity")
-    a = int(np.argmax(drift.stretch >= np.median(drift.stretch)))
-    dt = float(drift.t[-1] - drift.t[a])
+    a = int(np.argmax(stretch_series.stretch >= np.median(stretch_series.stretch)))
+    dt = float(stretch_series.t[-1] - stretch_series.t[a])
     if not dt > 0:
         return Estimate.unresolved("no_data", "the stretch reaches its median only at the end of the record")
     v = (grid.angle(-1) - grid.angle(a)) / dt
-    err = float(np.std(drift.stretch[a:])) / dt
+    err = float(np.std(stretch_series.stretch[a:])) / dt
     return Estimate.make(v, err, (v - z * err, v + z * err), "stretch_bound")
 
 
-def run_velocity(pdf: VelocityPDF | None, grid: AngleSeries, drift: StretchSeries, events: SlipEvents,
+def run_velocity(pdf: VelocityPDF | None, grid: AngleSeries, stretch_series: StretchSeries, events: SlipEvents,
                  base: BaseBlockSums, plan: BlockPlan, *, kappa: float, confidence: float,
                  min_events: int) -> VelocityResult:
     """The velocity stage from the record's histogram, grid (with time and stretch), events and per-base-block
     sample counts."""
-    mean = mean_velocity(grid, drift, events, kappa=kappa, confidence=confidence, min_events=min_events)
+    mean = mean_velocity(grid, stretch_series, events, kappa=kappa, confidence=confidence, min_events=min_events)
     if pdf is None or base.samples.size == 0:
         return VelocityResult(pdf, mean, Estimate.unresolved("no_data", "no velocity samples"))
     blk = plan.index(base.centres())
