@@ -11,9 +11,8 @@ import pytest
 import shear_cell.analysis.stages.record as record_stage
 from shear_cell.analysis.options import AnalysisOptions
 from shear_cell.analysis.pipeline import _accumulator, analyze_arrays
-from shear_cell.analysis.stages.landscape import replicate_autocovariances
 from shear_cell.analysis.stages.record import Accumulator, _Column
-from shear_cell.analysis.uncertainty import lag_sums, plan_blocks
+from shear_cell.analysis.uncertainty import lag_sums, plan_blocks, replicate_autocovariances
 
 
 def _ar1(n: int, rho: float, seed: int) -> np.ndarray:
@@ -44,6 +43,13 @@ def test_replicate_autocovariances_equal_the_per_block_lag_table_and_a_direct_su
             assert batch.shape[0] <= rows and batch.shape[1] == nlag
             got[lo:lo + batch.shape[0]] = batch
         np.testing.assert_allclose(got, ref, rtol=1e-12, atol=1e-18)
+    # about each replicate's own mean: lag_sums' mean terms
+    own = lag_sums(x, plan, nlag - 1).autocovariances(plan.weights)
+    got = np.full_like(own, np.nan)
+    for lo, batch in replicate_autocovariances(x, plan, nlag, 7, own_mean=True):
+        got[lo:lo + batch.shape[0]] = batch
+    np.testing.assert_allclose(got, own, rtol=1e-10, atol=1e-18)
+    assert np.abs(own - ref).max() > 1e-3 * np.abs(ref).max()   # the replicates' means do matter
     # independent of both: the replicate's sums of lagged products written out, block by block
     d = x - x.mean()
     edges = plan.bounds(x.size)
@@ -171,31 +177,32 @@ def test_float32_likelihood_grid_changes_no_estimate_visibly(synthetic, monkeypa
     assert compared >= 10
 
 
-def test_correlation_lag_sums_cut_to_the_sum_variable_give_the_same_sum_variable() -> None:
-    """The correlation stage's per-block lag table, kept only to the largest M, gives the sum variable's
-    replicates exactly as the full table does (and the full table gives them as a fresh lag_sums would)."""
-    from shear_cell.analysis.pipeline import _keep_lags
-    from shear_cell.analysis.stages.correlation import correlation_point, run_correlation
-    from shear_cell.analysis.stages.sum_variable import run_sum_variable
+def test_correlation_replicates_equal_the_per_block_lag_table_and_take_no_memory_per_block() -> None:
+    """The correlation stage's replicates (autocovariances about each replicate's own mean, streamed batch by
+    batch) refit to the phi_c that the (blocks, lags) tables of lag_sums give; its working memory does not
+    grow with the number of blocks (those tables did: 160 kB per block at 5001 lags)."""
+    from shear_cell.analysis.stages.correlation import _refit, correlation_point, run_correlation
 
     opts = AnalysisOptions()
-    x = _ar1(30_000, math.exp(-1e-3 / 0.3), 5)          # phi_c 0.3 rad on the 1 mrad grid
+    x = _ar1(60_000, math.exp(-1e-3 / 0.3), 5)          # phi_c 0.3 rad on the 1 mrad grid
     point = correlation_point(x, 1e-3, opts)
-    plan = plan_blocks(0.0, (x.size - 1) * 1e-3, point.phi_c, replicates=40, seed=2)
-    assert plan.resolved
-    corr = run_correlation(x, 1e-3, plan, opts, point)
-    assert corr.lags is not None and corr.lags.S.shape[1] == point.lags.size
-    cut = _keep_lags(corr, max(opts.M) + 1)
-    assert cut.lags is not None and cut.lags.S.shape == (plan.count, max(opts.M) + 1)
-    full = run_sum_variable(x, 1e-3, plan, corr, opts).flat()
-    short = run_sum_variable(x, 1e-3, plan, cut, opts).flat()
-    fresh = run_sum_variable(x, 1e-3, plan, type(corr)(corr.phi_c, corr.amplitude, corr.fit, corr.acf_err,
-                                                      corr.phi_c_replicates, None), opts).flat()
-    assert any(k.endswith("_err") and v for k, v in full.items())
-    assert short == full
-    for k, v in full.items():
-        if isinstance(v, list) and v and isinstance(v[0], float):
-            np.testing.assert_allclose(fresh[k], v, rtol=1e-9, equal_nan=True)
+    span = (x.size - 1) * 1e-3
+    peaks = {}
+    for K in (10, 40):
+        plan = plan_blocks(0.0, span, span / (5.0 * K) * 0.999, replicates=40, seed=2, max_blocks=K)
+        assert plan.resolved and plan.count == K
+        tracemalloc.start()
+        try:
+            corr = run_correlation(x, 1e-3, plan, opts, point)
+            peaks[K] = tracemalloc.get_traced_memory()[1]
+        finally:
+            tracemalloc.stop()
+        table = lag_sums(x, plan, point.lags.size - 1).autocovariances(plan.weights)
+        ref = np.array([_refit(c / c[0], point.lags, opts)[0] for c in table])
+        np.testing.assert_allclose(corr.phi_c_replicates, ref, rtol=1e-9)
+        assert np.isfinite(ref).mean() > 0.9
+    per_block = 4 * point.lags.size * 8                   # S, n, A, B of one block in lag_sums
+    assert peaks[40] - peaks[10] < 0.25 * 30 * per_block, peaks
 
 
 def test_column_equals_the_joined_pieces_through_its_growth() -> None:

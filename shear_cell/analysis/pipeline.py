@@ -48,7 +48,7 @@ from shear_cell.analysis.stages.torque import TorqueResult, run_torque
 from shear_cell.analysis.stages.velocity import VelocityResult, run_velocity
 from shear_cell.analysis.sum_variable import SumVariable
 from shear_cell.analysis.torque_pdf import TorquePDF
-from shear_cell.analysis.uncertainty import BlockPlan, LagSums, plan_for
+from shear_cell.analysis.uncertainty import BlockPlan, plan_for
 from shear_cell.analysis.velocity import VelocityPDF
 from shear_cell.errors import AnalysisError, ParameterError
 from shear_cell.recording import messages as msgs
@@ -327,18 +327,6 @@ def _bootstrap_analysis(rec: RecordInfo, opts: AnalysisOptions) -> BootstrapAnal
     return analyse
 
 
-def _keep_lags(corr: CorrelationResult, lags: int) -> CorrelationResult:
-    """``corr`` with its per-block lag sums cut to the first ``lags`` lags (all the sum variable reads: the
-    table is (blocks, lags) and the number of blocks grows with the record)."""
-    ls = corr.lags
-    if ls is None or ls.S.shape[1] <= lags:
-        return corr
-    cut = LagSums(ls.S[:, :lags].copy(), ls.n[:, :lags].copy(),
-                  None if ls.A is None else ls.A[:, :lags].copy(), None if ls.B is None else ls.B[:, :lags].copy(),
-                  ls.total, ls.count, ls.mean)
-    return replace(corr, lags=cut)
-
-
 def _finalize(acc: Accumulator, opts: AnalysisOptions, scene: dict[str, Any], seed: int | None,
               bias_corrector: BootstrapCorrector | None) -> AnalysisResults:
     """Point estimates that size the blocks first (phi_c of tau and of tau_s), then every stage."""
@@ -391,7 +379,6 @@ def _finalize(acc: Accumulator, opts: AnalysisOptions, scene: dict[str, Any], se
     release_free_heap()
     corr = run_correlation(grid.tau, grid.step, plan, opts, point) if point is not None else \
         CorrelationResult.failed("fit_failed", f"autocorrelation: {why}")
-    corr = _keep_lags(corr, max(opts.M, default=1) + 1)
     release_free_heap()
     st_phi, st_tau = acc.stationary()
     torque = run_torque(grid.phi, grid.tau, events.phi_start, events.tau_start, st_phi, st_tau, plan, opts)

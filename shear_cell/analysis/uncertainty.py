@@ -18,7 +18,7 @@ series for autocovariance and spectral statistics).
 from __future__ import annotations
 
 import math
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -40,6 +40,7 @@ __all__ = [
     "lag_sums",
     "plan_blocks",
     "plan_for",
+    "replicate_autocovariances",
     "replicate_estimate",
     "replicate_list",
     "sandwich_covariance",
@@ -413,6 +414,71 @@ def lag_sums(x: np.ndarray, plan: BlockPlan, max_lag: int, *, mean_terms: bool =
     tot = np.array([c[edges[b + 1]] - c[edges[b]] for b in range(K)])
     cnt_b = np.diff(edges).astype(float)
     return LagSums(S, nn, A, B, tot, cnt_b, mean)
+
+
+def replicate_autocovariances(x: np.ndarray, plan: BlockPlan, nlag: int, rows: int, *,
+                              own_mean: bool = False) -> Iterator[tuple[int, np.ndarray]]:
+    """The block-bootstrap replicates' autocovariances of ``x`` at lags 0..nlag-1, ``rows`` replicates at a time.
+
+    Yields ``(first replicate, (rows, nlag) array)``: for the rows ``W`` of the
+    plan's weights, the values of ``lag_sums(x, plan, nlag - 1,
+    mean_terms=own_mean).autocovariances(W)`` (NaN where a lag has no pair;
+    ``own_mean``: each replicate's lagged products about its own mean, else
+    about the series' mean), to rounding, without the (blocks, nlag) tables
+    of per-block sums: each block's lagged products (one FFT) and mean terms
+    are added into the batch's sums straight away and recomputed for the
+    next batch. The yielded array is a buffer reused by the next batch (copy
+    what is kept): the working memory is a few (rows, nlag) buffers,
+    allocated once, whatever the record's length and number of blocks
+    (which grows with the record up to ``max_blocks``).
+    """
+    x = np.asarray(x, dtype=float)
+    n = x.size
+    J = int(min(nlag - 1, n - 1))
+    if J < 1:
+        raise ParameterError("replicate_autocovariances.nlag", nlag, f"an integer in [2, {n}]")
+    mean = float(x.mean())
+    edges = plan.bounds(n)
+    lags = np.arange(J + 1)
+    last = n - lags                        # i + j < n: i < n - j
+    rows = max(1, int(rows))
+    shape = (min(rows, plan.replicates), J + 1)
+    s_buf, n_buf, t_buf = np.empty(shape), np.empty(shape), np.empty(shape)
+    if own_mean:
+        c = np.concatenate([[0.0], np.cumsum(x - mean)])       # prefix sums of the centred series
+        m_buf = np.empty(shape)
+        total = c[edges[1:]] - c[edges[:-1]]
+        count = np.diff(edges).astype(float)
+    for lo in range(0, plan.replicates, rows):
+        W = plan.weights[lo:lo + rows]
+        k = W.shape[0]
+        s, nj, tmp = s_buf[:k], n_buf[:k], t_buf[:k]
+        s.fill(0.0)
+        nj.fill(0.0)
+        if own_mean:
+            ab = m_buf[:k]
+            ab.fill(0.0)
+        for b in range(edges.size - 1):
+            start, end = int(edges[b]), int(edges[b + 1])
+            w = W[:, b, None]
+            if end <= start or not w.any():
+                continue
+            cc = block_lag_products(x, start, end, J, mean=mean)   # centred block by block, no copy of x
+            m = cc.size
+            s[:, :m] += np.multiply(w, cc, out=tmp[:, :m])
+            hi = np.minimum(end, last)
+            nj += np.multiply(w, np.maximum(hi - start, 0), out=tmp)
+            if own_mean:              # sum_i d_i + sum_i d_{i+j} over the block's pairs (lag_sums' A + B)
+                top = np.maximum(hi, start)
+                terms = (c[top] - c[start]) + (c[np.minimum(top + lags, n)] - c[np.minimum(start + lags, n)])
+                ab += np.multiply(w, terms, out=tmp)
+        if own_mean:                  # about the replicate's mean m: S - m (A + B) + n m^2
+            mr = (W @ total) / (W @ count)
+            s -= np.multiply(mr[:, None], ab, out=tmp)
+            s += np.multiply(nj, (mr * mr)[:, None], out=tmp)
+        with np.errstate(invalid="ignore", divide="ignore"):
+            np.divide(s, nj, out=s)
+        yield lo, s
 
 
 def sandwich_covariance(hessian: np.ndarray, block_scores: np.ndarray) -> np.ndarray:

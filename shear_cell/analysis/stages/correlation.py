@@ -17,7 +17,7 @@ import numpy as np
 from shear_cell.analysis.autocorrelation import AutocorrelationFit, autocorrelation, fit_exponential_decay
 from shear_cell.analysis.option_fields import chain_post_init, is_pos, option, require
 from shear_cell.analysis.results import Code, Estimate
-from shear_cell.analysis.uncertainty import BlockPlan, LagSums, interval, lag_sums
+from shear_cell.analysis.uncertainty import BlockPlan, interval, replicate_autocovariances
 from shear_cell.errors import AnalysisError
 
 __all__ = ["REPLICATE_BATCH_VALUES", "CorrelationOptions", "CorrelationResult", "correlation_point", "run_correlation"]
@@ -86,8 +86,6 @@ class CorrelationResult:
         where C falls below about 2 acf_err it is no longer estimable.
     phi_c_replicates : ndarray
         phi_c of each bootstrap replicate (rad), for joint statistics (Kotz r(M)).
-    lags : LagSums or None
-        The per-block lagged-product sums (reused by the sum variable).
     """
 
     phi_c: Estimate
@@ -95,7 +93,6 @@ class CorrelationResult:
     fit: AutocorrelationFit | None
     acf_err: np.ndarray
     phi_c_replicates: np.ndarray
-    lags: LagSums | None
 
     def flat(self, key: str = "autocorrelation") -> dict[str, object]:
         """results.json entries under ``key``."""
@@ -107,7 +104,7 @@ class CorrelationResult:
     def failed(code: Code, reason: str) -> CorrelationResult:
         """No autocorrelation (``code`` one of the validity codes)."""
         e = Estimate.unresolved(code, reason)
-        return CorrelationResult(e, e, None, np.empty(0), np.empty(0), None)
+        return CorrelationResult(e, e, None, np.empty(0), np.empty(0))
 
 
 def _refit(acf: np.ndarray, lags: np.ndarray, opts: CorrelationOptions) -> tuple[float, float]:
@@ -127,22 +124,21 @@ def run_correlation(x: np.ndarray, step: float, plan: BlockPlan, opts: Correlati
                f"({round(point.fit_range[1] / step)} grid steps): phi_c < {point.phi_c:.3g} rad, not resolved by "
                "the grid")
         e = Estimate.unresolved("at_bound", why, raw=point.phi_c)
-        return CorrelationResult(e, Estimate.unresolved("at_bound", why), point, np.empty(0), np.empty(0), None)
+        return CorrelationResult(e, Estimate.unresolved("at_bound", why), point, np.empty(0), np.empty(0))
     if not plan.resolved:
         return CorrelationResult(interval(point.phi_c, np.empty(0), plan),
-                                 interval(point.amplitude, np.empty(0), plan), point, np.empty(0), np.empty(0), None)
-    ls = lag_sums(x, plan, point.lags.size - 1)
+                                 interval(point.amplitude, np.empty(0), plan), point, np.empty(0), np.empty(0))
     lags = point.lags
     reps = np.empty((plan.replicates, 2))
     acfs = np.empty((plan.replicates, lags.size))
-    # the replicates' autocovariances a batch of rows at a time (the product's temporaries are (rows, lags))
+    # each replicate's autocovariance about its own mean, a batch of rows at a time: (rows, lags) buffers
+    # whatever the number of blocks (no (blocks, lags) tables: they grew with the record up to max_blocks)
     rows = max(1, REPLICATE_BATCH_VALUES // max(lags.size, 1))
-    for lo in range(0, plan.replicates, rows):
-        cs = ls.autocovariances(plan.weights[lo:lo + rows])
+    for lo, cs in replicate_autocovariances(x, plan, lags.size, rows, own_mean=True):
         for i, c in enumerate(cs, start=lo):
             acf = c / c[0]
             acfs[i] = acf
             reps[i] = _refit(acf, lags, opts)
     phi_c = interval(point.phi_c, reps[:, 0], plan, positive=True)
     amp = interval(point.amplitude, reps[:, 1], plan, positive=True)
-    return CorrelationResult(phi_c, amp, point, np.std(acfs, axis=0, ddof=1), reps[:, 0], ls)
+    return CorrelationResult(phi_c, amp, point, np.std(acfs, axis=0, ddof=1), reps[:, 0])

@@ -14,7 +14,6 @@ autocorrelation (same bootstrap).
 from __future__ import annotations
 
 import math
-from collections.abc import Iterator
 from dataclasses import dataclass
 
 import numpy as np
@@ -25,11 +24,11 @@ from shear_cell.analysis.option_fields import chain_post_init, is_int, is_pos, o
 from shear_cell.analysis.results import Code, Estimate
 from shear_cell.analysis.spectrum import SpectrumFit, fit_ou_spectrum, lag_window_spectrum
 from shear_cell.analysis.stages.correlation import CorrelationOptions, correlation_point, run_correlation
-from shear_cell.analysis.uncertainty import BlockPlan, block_lag_products, interval
-from shear_cell.errors import AnalysisError, ParameterError
+from shear_cell.analysis.uncertainty import BlockPlan, interval, replicate_autocovariances
+from shear_cell.errors import AnalysisError
 
 __all__ = ["CORNER_MAX_FRACTION", "LandscapeOptions", "LandscapeResult", "estimator_wavenumber_limit",
-           "replicate_autocovariances", "run_landscape", "spectrum_estimates"]
+           "run_landscape", "spectrum_estimates"]
 
 #: the fitted corner a must lie below this fraction of the largest fitted wavenumber (a decade of 2D/k^2 above
 #: it at the default k range); else the spectrum is flat (white noise) and D, a are at the range's bound
@@ -118,51 +117,6 @@ def _fit(c: np.ndarray, step: float, n: int, k_max: float, start: tuple[float, f
 
 #: values (replicates x lags) of the replicates' autocovariances held at once (memory bound, 8 bytes each)
 REPLICATE_BATCH_VALUES = 1 << 20
-
-
-def replicate_autocovariances(x: np.ndarray, plan: BlockPlan, nlag: int,
-                              rows: int) -> Iterator[tuple[int, np.ndarray]]:
-    """The block-bootstrap replicates' autocovariances of ``x`` at lags 0..nlag-1, ``rows`` replicates at a time.
-
-    Yields ``(first replicate, (rows, nlag) array)``, the values of
-    ``lag_sums(x, plan, nlag - 1, mean_terms=False).autocovariances(W)`` for
-    the rows of the plan's weights (NaN where a lag has no pair), without
-    the (blocks, nlag) table of per-block lag sums: each block's lagged
-    products (one FFT) are added into the batch's sums straight away and
-    recomputed for the next batch. The yielded array is a buffer reused by
-    the next batch (copy what is kept): the working memory is three
-    (rows, nlag) buffers whatever the record's length and number of blocks
-    (which grows with the record up to ``max_blocks``), allocated once.
-    """
-    x = np.asarray(x, dtype=float)
-    n = x.size
-    J = int(min(nlag - 1, n - 1))
-    if J < 1:
-        raise ParameterError("replicate_autocovariances.nlag", nlag, f"an integer in [2, {n}]")
-    mean = float(x.mean())
-    edges = plan.bounds(n)
-    lags = np.arange(J + 1)
-    rows = max(1, int(rows))
-    shape = (min(rows, plan.replicates), J + 1)
-    s_buf, n_buf, t_buf = np.empty(shape), np.empty(shape), np.empty(shape)
-    for lo in range(0, plan.replicates, rows):
-        W = plan.weights[lo:lo + rows]
-        k = W.shape[0]
-        s, nj, tmp = s_buf[:k], n_buf[:k], t_buf[:k]
-        s.fill(0.0)
-        nj.fill(0.0)
-        for b in range(edges.size - 1):
-            start, end = int(edges[b]), int(edges[b + 1])
-            w = W[:, b, None]
-            if end <= start or not w.any():
-                continue
-            cc = block_lag_products(x, start, end, J, mean=mean)   # centred block by block, no copy of x
-            m = cc.size
-            s[:, :m] += np.multiply(w, cc, out=tmp[:, :m])
-            nj += np.multiply(w, np.maximum(np.minimum(end, n - lags) - start, 0), out=tmp)
-        with np.errstate(invalid="ignore", divide="ignore"):
-            np.divide(s, nj, out=s)
-        yield lo, s
 
 
 def spectrum_estimates(tau_s: np.ndarray, step: float, plan: BlockPlan, *, nperseg: int,

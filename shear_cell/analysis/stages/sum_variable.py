@@ -103,9 +103,7 @@ def run_sum_variable(x: np.ndarray, step: float, plan: BlockPlan, corr: Correlat
     if not plan.resolved:
         return SumVariableResult(Ms, replicate_list(data.measured_r, np.empty(0), plan),
                                  replicate_list(data.kotz_r, np.empty(0), plan), data, note)
-    ls = corr.lags
-    if ls is None or ls.S.shape[1] < int(Ms[-1]):
-        ls = lag_sums(x, plan, int(Ms[-1]))
+    ls = lag_sums(x, plan, int(Ms[-1]))     # per-block lag sums up to the largest M only (blocks x M)
     meas = np.empty((plan.replicates, Ms.size))
     kotz = np.empty((plan.replicates, Ms.size))
     phis = corr.phi_c_replicates
