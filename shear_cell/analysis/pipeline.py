@@ -373,7 +373,7 @@ def _finalize(acc: Accumulator, opts: AnalysisOptions, scene: dict[str, Any], se
     acc.release_stretch_series()
     release_free_heap()
     # then the landscape, the stage with the largest working set (the spectrum's replicate batches), before
-    # the others' results (the correlation's lag table, the torque PDFs) are held
+    # the others' results (the correlation's replicate tables, the torque PDFs) are held
     land = run_landscape(grid.tau, grid.v, grid.step, fric.tau_d_fit, plan, opts, opts, rate=rec.rate,
                          window=opts.window, polyorder=opts.polyorder)
     release_free_heap()
