@@ -381,6 +381,13 @@ def block_lag_products(d: np.ndarray, start: int, end: int, max_lag: int, *, mea
     return out
 
 
+def _pair_sums(c: np.ndarray, start: int, hi: np.ndarray, lags: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
+    """(sum_i d_i, sum_i d_{i+j}) over i in [start, hi_j), for each lag j (``c``: prefix sums of the centred
+    series d, c[0] = 0; ``hi``: the end of the block's pairs at each lag, min(end, n - j))."""
+    top = np.maximum(hi, start)
+    return c[top] - c[start], c[np.minimum(top + lags, n)] - c[np.minimum(start + lags, n)]
+
+
 def lag_sums(x: np.ndarray, plan: BlockPlan, max_lag: int, *, mean_terms: bool = True) -> LagSums:
     """:class:`LagSums` of the grid series ``x`` cut by ``plan`` into its K blocks, lags 0..max_lag."""
     x = np.asarray(x, dtype=float)
@@ -408,10 +415,8 @@ def lag_sums(x: np.ndarray, plan: BlockPlan, max_lag: int, *, mean_terms: bool =
         cnt = np.maximum(hi - s, 0)
         nn[b] = cnt
         if A is not None and B is not None:
-            top = np.maximum(hi, s)
-            A[b] = c[top] - c[s]
-            B[b] = c[np.minimum(top + lags, n)] - c[np.minimum(s + lags, n)]
-    tot = np.array([c[edges[b + 1]] - c[edges[b]] for b in range(K)])
+            A[b], B[b] = _pair_sums(c, s, hi, lags, n)
+    tot = c[edges[1:]] - c[edges[:-1]]
     cnt_b = np.diff(edges).astype(float)
     return LagSums(S, nn, A, B, tot, cnt_b, mean)
 
@@ -469,9 +474,8 @@ def replicate_autocovariances(x: np.ndarray, plan: BlockPlan, nlag: int, rows: i
             hi = np.minimum(end, last)
             nj += np.multiply(w, np.maximum(hi - start, 0), out=tmp)
             if own_mean:              # sum_i d_i + sum_i d_{i+j} over the block's pairs (lag_sums' A + B)
-                top = np.maximum(hi, start)
-                terms = (c[top] - c[start]) + (c[np.minimum(top + lags, n)] - c[np.minimum(start + lags, n)])
-                ab += np.multiply(w, terms, out=tmp)
+                a_j, b_j = _pair_sums(c, start, hi, lags, n)
+                ab += np.multiply(w, a_j + b_j, out=tmp)
         if own_mean:                  # about the replicate's mean m: S - m (A + B) + n m^2
             mr = (W @ total) / (W @ count)
             s -= np.multiply(mr[:, None], ab, out=tmp)

@@ -131,7 +131,7 @@ def spectrum_estimates(tau_s: np.ndarray, step: float, plan: BlockPlan, *, npers
     notes: list[str] = []
     n = tau_s.size
     nlag = min(nperseg, n // 2)   # a replicate needs every lag from several blocks
-    sp = _fit(_autocov(tau_s, nlag), step, n, k_max)
+    sp = _fit(autocovariance(tau_s, max_lag=nlag - 1), step, n, k_max)   # in blocks for a long series
     reps = np.full((plan.replicates, 3), np.nan)
     if plan.resolved:
         # replicates' autocovariances a batch of rows at a time: (rows, nlag) arrays, bounded whatever the length
@@ -193,8 +193,3 @@ def run_landscape(grid_tau: np.ndarray, grid_v: np.ndarray, step: float, tau_d: 
         notes.append(f"autocorrelation of tau_s: {err}")
     return LandscapeResult(D, a, std, a_acf, tau_s, sp, acf_fit, tuple(notes))
 
-
-def _autocov(x: np.ndarray, nlag: int) -> np.ndarray:
-    """Unbiased autocovariance at lags 0..nlag-1 (:func:`~shear_cell.analysis.autocorrelation.autocovariance`:
-    in blocks for a long series)."""
-    return autocovariance(x, max_lag=nlag - 1)
