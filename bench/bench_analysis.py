@@ -44,20 +44,80 @@ BENCH_PROTOCOL = 1
 FLAT_TOLERANCE = 0.10
 
 
+#: the analysis stages (functions of shear_cell.analysis.pipeline) whose own peak memory is measured, in call order
+STAGES = ("_point_phi_c", "friction_point", "run_friction", "run_velocity", "run_landscape", "run_correlation",
+          "run_torque", "run_sum_variable", "run_events")
+
+
+class _StagePeaks:
+    """Peak resident memory of each stage of one analysis (Linux: VmHWM, reset at every stage boundary).
+
+    The stage functions the pipeline calls are wrapped (measurement only:
+    arguments and results pass through): at each entry and exit the peak
+    since the last boundary is booked to the segment that ends there
+    (``record``: reading the bag and the per-sample work, up to the first
+    stage; ``between``: the pipeline's own code between stages) and the
+    peak counter is reset (``/proc/self/clear_refs``). The process's peak is
+    the largest segment's.
+    """
+
+    def __init__(self) -> None:
+        import shear_cell.analysis.pipeline as pipeline
+
+        self.peaks: dict[str, float] = {}
+        self._label = "record"
+        self.ok = self._reset()
+        if not self.ok:
+            return
+        for name in STAGES:
+            setattr(pipeline, name, self._wrap(name, getattr(pipeline, name)))
+
+    @staticmethod
+    def _reset() -> bool:
+        try:
+            with open("/proc/self/clear_refs", "w") as f:
+                f.write("5")
+        except OSError:
+            return False
+        return True
+
+    def _mark(self, label: str) -> None:
+        peak = benchlib.peak_rss_mb()
+        self.peaks[self._label] = max(self.peaks.get(self._label, 0.0), peak)
+        self._reset()
+        self._label = label
+
+    def _wrap(self, name: str, f: Any) -> Any:
+        def stage(*args: Any, **kwargs: Any) -> Any:
+            self._mark(name)
+            try:
+                return f(*args, **kwargs)
+            finally:
+                self._mark("between")
+        return stage
+
+    def finish(self) -> dict[str, float]:
+        """Each segment's peak RSS (MB); also books the last segment."""
+        self._mark("between")
+        return self.peaks
+
+
 def _analyse(path: str, correction: bool, queue: Any) -> None:
     """Child process: analyse ``path``, put (CPU s, wall s, peak RSS MB, samples, events, angle span rad,
-    whether the bias correction ran, whether the block plan resolved)."""
+    whether the bias correction ran, whether the block plan resolved, each stage's peak RSS MB)."""
     from shear_cell.analysis.options import AnalysisOptions
     from shear_cell.analysis.pipeline import analyze_bag
     from shear_cell.offline import simulate_encoder
 
     opts = AnalysisOptions(friction_bias_correction="bootstrap" if correction else "none")
+    peaks = _StagePeaks()
     c0, w0 = time.process_time(), time.perf_counter()
     res = analyze_bag(path, options=opts, simulate=simulate_encoder)
     cpu, wall = time.process_time() - c0, time.perf_counter() - w0
-    rss = benchlib.peak_rss_mb()
+    stages = peaks.finish() if peaks.ok else {}
+    rss = max(stages.values()) if stages else benchlib.peak_rss_mb()
     queue.put((cpu, wall, rss, res.n_samples, len(res.events), res.record.angle_span,
-               res.bias_correction is not None, res.plan.resolved))
+               res.bias_correction is not None, res.plan.resolved, stages))
 
 
 def _baseline(queue: Any) -> None:
@@ -111,8 +171,9 @@ def main(argv: list[str] | None = None) -> int:
             simulate_to_bag(scene, 1, d, bag, progress=False)
             sim = time.perf_counter() - t0
             size = sum(f.stat().st_size for f in bag.iterdir()) / 1e6
-            cpu, wall, rss, n, events, span, _, resolved = _in_child(_analyse, str(bag), False)
-            rows.append({"duration_s": d, "samples": n, "events": events, "angle_rad": span, "bag_MB": size,
+            cpu, wall, rss, n, events, span, _, resolved, stages = _in_child(_analyse, str(bag), False)
+            rows.append({"stage_rss_over_imports_MB": {k: v - base_rss for k, v in stages.items()},
+                         "duration_s": d, "samples": n, "events": events, "angle_rad": span, "bag_MB": size,
                          "simulate_s": sim, "cpu_s": cpu, "wall_s": wall, "samples_per_cpu_s": n / cpu,
                          "peak_rss_MB": rss, "rss_over_imports_MB": rss - base_rss, "blocks_resolved": resolved})
             print(f"{d:7.0f} s: {n} samples, {events} events, {span:.1f} rad; analysis {cpu:.1f} s CPU "
@@ -138,6 +199,28 @@ def main(argv: list[str] | None = None) -> int:
                                                                "bootstrap_correction": corr,
                                                                "imports_rss_MB": base_rss}, indent=1) + "\n")
     return _report(args, args.scene, rows, corr, base_rss)
+
+
+def _stage_table(rows: list[dict[str, Any]], a: dict[str, Any], b: dict[str, Any]) -> str:
+    """Each stage's own peak over the imports at every length, and its growth from bag ``a`` to bag ``b``."""
+    names = ["record", *STAGES, "between"]
+    have = [r for r in rows if r.get("stage_rss_over_imports_MB")]
+    if not have or not a.get("stage_rss_over_imports_MB") or not b.get("stage_rss_over_imports_MB"):
+        return ""
+    d_rad = b["angle_rad"] - a["angle_rad"]
+    out = []
+    for name in names:
+        va, vb = a["stage_rss_over_imports_MB"].get(name), b["stage_rss_over_imports_MB"].get(name)
+        if va is None or vb is None:
+            continue
+        per_rad = (vb - va) * 1e3 / d_rad if d_rad > 0 else float("nan")
+        out.append([name, *[r["stage_rss_over_imports_MB"].get(name, float("nan")) for r in have],
+                    vb - va, per_rad])
+    head = ["stage (its own peak RSS over the imports, MB)", *[f"{r['duration_s']:g} s" for r in have],
+            f"growth {a['duration_s']:g} -> {b['duration_s']:g} s (MB)", "kB per rad"]
+    return ("\n\nPeak resident memory of each stage (`_StagePeaks`: the peak counter reset at every stage "
+            "boundary; a stage's peak includes what earlier stages hold; `record` is the bag's reading and the "
+            "per-sample work):\n\n" + benchlib.md_table(head, out) + "\n")
 
 
 def _report(args: argparse.Namespace, scene: str, rows: list[dict[str, Any]], corr: dict[str, Any] | None,
@@ -195,7 +278,7 @@ def _report(args: argparse.Namespace, scene: str, rows: list[dict[str, Any]], co
             f"each in a fresh process, without the likelihood's bootstrap bias correction; CPU seconds "
             f"(`time.process_time`) and peak resident memory (`VmHWM` of the child's own process image: "
             f"`ru_maxrss` would keep the parent's memory at the fork; the imports alone take "
-            f"{base_rss:.0f} MB).{mem_text}{corr_text}\n\n{table}\n")
+            f"{base_rss:.0f} MB).{mem_text}{corr_text}\n\n{table}\n{_stage_table(rows, a, b)}")
     ref = hour or b
     measured = (f"{ref['cpu_s']:.1f} s CPU for {ref['duration_s']:g} s ({ref['samples_per_cpu_s']:.3g} samples/s); "
                 f"peak RSS over the imports {a['rss_over_imports_MB']:.0f} MB at {a['duration_s']:g} s, "
