@@ -62,10 +62,10 @@ def test_replicate_autocovariances_equal_the_per_block_lag_table_and_a_direct_su
         assert ref[5, j] == pytest.approx(s / cnt, rel=1e-10)
 
 
-def _peak_bytes(x: np.ndarray, plan, nlag: int, rows: int) -> int:
+def _peak_bytes(x: np.ndarray, plan, nlag: int, rows: int, own_mean: bool = False) -> int:
     tracemalloc.start()
     try:
-        for _lo, _batch in replicate_autocovariances(x, plan, nlag, rows):
+        for _lo, _batch in replicate_autocovariances(x, plan, nlag, rows, own_mean=own_mean):
             pass
         return tracemalloc.get_traced_memory()[1]
     finally:
@@ -85,6 +85,70 @@ def test_replicate_autocovariances_memory_does_not_grow_with_the_number_of_block
     assert peak_long - long.nbytes < table_long
     # what grows is the centred copy of the series (8 bytes a point), not the replicate buffers
     assert peak_long - peak_short < 1.5 * (long.nbytes - short.nbytes)
+
+
+def test_replicate_autocovariances_about_own_means_hold_no_array_of_the_series_length() -> None:
+    """The replicates' own means need each block's pair sums: from prefix sums of the block's segment, not of
+    the whole series (the series' prefix sums, its centred copy and their join were three arrays of its
+    length): 8x the record adds less than a tenth of the series' bytes."""
+    nlag, rows = 512, 8
+    short, long = _ar1(50_000, 0.9, 5), _ar1(400_000, 0.9, 5)
+    p_short, p_long = _plan(short.size, 10), _plan(long.size, 80)   # blocks of the same length
+    assert (p_short.count, p_long.count) == (10, 80)
+    peak_short = _peak_bytes(short, p_short, nlag, rows, own_mean=True)
+    peak_long = _peak_bytes(long, p_long, nlag, rows, own_mean=True)
+    assert peak_long - peak_short < 0.1 * (long.nbytes - short.nbytes)
+
+
+def test_running_spread_is_np_std_of_the_rows_added_batch_by_batch() -> None:
+    """The correlation stage's band (the replicates' acf spread) without the (replicates, lags) table:
+    Chan's update batch by batch gives np.std of all rows, NaN where a column has one."""
+    from shear_cell.analysis.stages.correlation import _RunningSpread
+
+    rng = np.random.default_rng(8)
+    rows = 0.3 + rng.standard_normal((203, 17)) * np.linspace(1e-3, 2.0, 17)
+    rows[57, 4] = np.nan
+    band = _RunningSpread(17)
+    for lo in range(0, rows.shape[0], 52):
+        band.add(rows[lo:lo + 52])
+    want = np.std(rows, axis=0, ddof=1)
+    got = band.std(ddof=1)
+    assert np.isnan(got[4]) and np.isnan(want[4])
+    ok = np.arange(17) != 4
+    np.testing.assert_allclose(got[ok], want[ok], rtol=1e-12)
+    one = _RunningSpread(3)
+    one.add(rows[:1, :3])
+    assert np.all(np.isnan(one.std(ddof=1)))
+
+
+def test_torque_moments_in_chunks_equal_the_whole_sample_and_hold_no_column_of_its_length(monkeypatch) -> None:
+    """The torque stage forms its seven moment terms SUM_CHUNK samples at a time: the same estimates as in
+    one chunk, the point values the sample's own moments, and a working memory under three float64 a sample
+    (the seven columns of the sample's length, the block index and the PDF's copies took 106 bytes a sample)."""
+    from scipy import stats
+
+    import shear_cell.analysis.stages.torque as torque_stage
+
+    rng = np.random.default_rng(9)
+    n = 600_000
+    x = rng.gamma(10.0, 0.01, n)
+    phi = np.arange(n) * 1e-3
+    plan = plan_blocks(0.0, phi[-1], phi[-1] / 100, replicates=60, seed=2, max_blocks=20)
+    tracemalloc.start()
+    try:
+        chunked = torque_stage.moments_with_uncertainty(x, phi, plan)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 24 * n
+    monkeypatch.setattr(torque_stage, "SUM_CHUNK", 1 << 30)
+    whole = torque_stage.moments_with_uncertainty(x, phi, plan)
+    for name in ("mean", "std", "skewness", "gamma_shape"):
+        a, b = getattr(chunked, name), getattr(whole, name)
+        assert a.value == pytest.approx(b.value, rel=1e-11) and a.err == pytest.approx(b.err, rel=1e-9)
+    assert chunked.mean.value == pytest.approx(float(np.mean(x)), rel=1e-12)
+    assert chunked.std.value == pytest.approx(float(np.std(x)), rel=1e-9)
+    assert chunked.skewness.value == pytest.approx(float(stats.skew(x)), rel=1e-7)
 
 
 def test_replicate_autocovariances_memory_does_not_grow_with_the_number_of_batches() -> None:
@@ -348,3 +412,33 @@ def test_release_free_heap_returns_the_holes_that_freed_arrays_leave() -> None:
     assert by_free < 20 * 2**20, out      # free() leaves some of the 40 x 512 kB resident ...
     assert by_trim > 2 * 2**20, out       # ... malloc_trim returns them (a no-op would return ~0)
     assert trimmed == "True"
+
+
+def test_ks_distance_is_scipy_ks_2samp_statistic() -> None:
+    """The sum variable's KS distance, chunk by chunk on sorted samples, is scipy's two-sample statistic
+    (ties and unequal sizes included), with chunks smaller than the samples."""
+    from scipy import stats
+
+    import shear_cell.analysis.sum_variable as sv
+
+    rng = np.random.default_rng(3)
+    for na, nb in ((50, 70), (200_000, 150_000), (1000, 1000)):
+        a = np.sort(rng.standard_normal(na))
+        b = np.sort(np.round(rng.standard_t(5, nb), 2))      # ties
+        assert sv.ks_distance(a, b) == pytest.approx(stats.ks_2samp(a, b).statistic, rel=1e-12, abs=1e-15)
+    assert sv.ks_distance(a, a) == 0.0
+
+
+def test_sum_variable_holds_at_most_three_series() -> None:
+    """Z_M one M at a time, standardized and sorted in place, and the KS distance without scipy's pooled copy
+    and index arrays: under 32 bytes a grid value (was 96)."""
+    from shear_cell.analysis.sum_variable import sum_variable
+
+    x = 0.1 + np.random.default_rng(9).gamma(10.0, 0.001, 400_000)
+    tracemalloc.start()
+    try:
+        sum_variable(x, step=1e-3, phi_c=0.5)
+        peak = tracemalloc.get_traced_memory()[1]
+    finally:
+        tracemalloc.stop()
+    assert peak < 32 * x.size

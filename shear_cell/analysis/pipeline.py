@@ -336,6 +336,7 @@ def _finalize(acc: Accumulator, opts: AnalysisOptions, scene: dict[str, Any], se
     landscape_law, friction_law = scene.get("scene.landscape.law"), scene.get("scene.friction.law")
     # 1. point estimates: correlation of the torque, friction fits (values), tau_s and its correlation
     point, why = _point_phi_c(grid.tau, grid.step, opts)
+    release_free_heap()   # after every stage: what its temporaries freed would stay resident under the next
     if point is None:
         notes.append(f"autocorrelation: {why} (plate moved {rec.angle_span:.3g} rad)")
     bins = acc.binned(opts.friction_min_count)
@@ -347,6 +348,7 @@ def _finalize(acc: Accumulator, opts: AnalysisOptions, scene: dict[str, Any], se
                             bootstrap_analyse=_bootstrap_analysis(rec, opts))
     tau_d = fpoint.tau_d_fit(bins, float(fv.max()) if fv.size else 0.0, landscape_law)
     point_s = _point_phi_c(grid.tau - tau_d.tau_d(grid.v), grid.step, opts)[0] if tau_d is not None else None
+    release_free_heap()
     # 2. the blocks: several of the longest correlation angle measured
     phis = [p.phi_c for p in (point, point_s) if p is not None and p.phi_c > 0]
     lo, hi = (grid.angle(0), grid.angle(-1)) if len(grid) else (rec.phi_first, rec.phi_first)
@@ -360,6 +362,7 @@ def _finalize(acc: Accumulator, opts: AnalysisOptions, scene: dict[str, Any], se
     base = acc.base_blocks()
     fric = run_friction(fpoint, bins, base, plan, grid_tau=grid.tau, grid_v=grid.v, lik_data=lik_data,
                         inertia=rec.inertia, opts=opts, landscape_law=landscape_law, friction_law=friction_law)
+    release_free_heap()
     try:
         vpdf: VelocityPDF | None = acc.velocity_pdf()
     except AnalysisError as err:
@@ -382,7 +385,9 @@ def _finalize(acc: Accumulator, opts: AnalysisOptions, scene: dict[str, Any], se
     release_free_heap()
     st_phi, st_tau = acc.stationary()
     torque = run_torque(grid.phi, grid.tau, events.phi_start, events.tau_start, st_phi, st_tau, plan, opts)
+    release_free_heap()
     sumvar = run_sum_variable(grid.tau, grid.step, plan, corr, opts)
+    release_free_heap()
     ev = run_events(events, plan, opts, release_threshold=rec.release_threshold,
                     sample_period=1.0 / rec.rate if rec.rate > 0 else math.nan)
     notes += ([sumvar.note] if sumvar.note else []) + list(fric.notes) + list(land.notes)

@@ -15,11 +15,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
-from scipy import stats
 
 from shear_cell.errors import AnalysisError, ParameterError
 
-__all__ = ["SumVariable", "block_means", "kotz_shape", "sum_variable"]
+__all__ = ["SumVariable", "block_means", "kotz_shape", "ks_distance", "sum_variable"]
 
 
 def kotz_shape(r1: float, rho: float, M: int | np.ndarray) -> np.ndarray | float:
@@ -64,6 +63,26 @@ def block_means(x: np.ndarray, M: int, *, overlapping: bool = True) -> np.ndarra
     n = x.size // M
     means: np.ndarray = x[: n * M].reshape(n, M).mean(axis=1)
     return means
+
+
+#: values whose empirical CDFs ks_distance compares at once (bounded memory)
+KS_CHUNK = 1 << 16
+
+
+def ks_distance(a: np.ndarray, b: np.ndarray) -> float:
+    """Two-sample Kolmogorov-Smirnov distance sup_x |F_a(x) - F_b(x)| of two **sorted** samples.
+
+    The statistic of :func:`scipy.stats.ks_2samp` (the largest CDF difference
+    over the pooled values), evaluated ``KS_CHUNK`` values at a time: no
+    pooled copy and no index arrays of the samples' length, as scipy forms.
+    """
+    d = 0.0
+    for s, other in ((a, b), (b, a)):
+        for lo in range(0, s.size, KS_CHUNK):
+            v = s[lo:lo + KS_CHUNK]
+            diff = np.searchsorted(s, v, side="right") / s.size - np.searchsorted(other, v, side="right") / other.size
+            d = max(d, float(np.max(np.abs(diff))))
+    return d
 
 
 #: bins of the standardized Z_M histograms
@@ -144,14 +163,18 @@ def sum_variable(tau: np.ndarray, *, step: float, phi_c: float, M: tuple[int, ..
         sd = z.std()
         if sd == 0:
             raise AnalysisError(f"sum_variable: Z_{m} is constant")
-        meas.append(z.mean() ** 2 / z.var())
-        z = (z - z.mean()) / sd
+        mean = z.mean()
+        meas.append(mean ** 2 / z.var())
+        z -= mean                 # standardized in place: no second series
+        z /= sd
         d, e = np.histogram(z, bins=PDF_BINS, density=True)
         edges.append(e)
         dens.append(d)
+        z.sort()
         if m == 1:
             z1 = z
-        ks.append(stats.ks_2samp(z1, z).statistic)
+        ks.append(ks_distance(z1, z))
+        del z
     rho = float(np.exp(-step / phi_c))
     r1v = float(meas[0] if r1 is None else r1)
     return SumVariable(Ms, tuple(edges), tuple(dens), np.asarray(ks), np.asarray(meas),

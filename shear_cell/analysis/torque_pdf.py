@@ -60,7 +60,9 @@ class GammaFit:
 
 def _clean(name: str, x: object, min_n: int = 2) -> np.ndarray:
     arr: np.ndarray = np.asarray(x, dtype=float).ravel()
-    arr = arr[np.isfinite(arr)]
+    finite = np.isfinite(arr)
+    if not finite.all():       # a copy only when there is something to drop
+        arr = arr[finite]
     if arr.size < min_n:
         raise AnalysisError(f"{name}: {arr.size} finite samples, need at least {min_n}")
     return arr
@@ -199,12 +201,14 @@ def torque_pdf(tau: np.ndarray, *, bins: int = 60, confidence: float = 0.95,
     """
     x = _clean("torque_pdf", tau, 3)
     edges, density = histogram_density(x, bins=bins)
-    pos = x[x > 0]
+    positive = x > 0
+    pos = x if positive.all() else x[positive]
+    del positive
     fit = gamma_mle(pos, confidence=confidence, n_effective=n_effective) if pos.size >= 2 and np.ptp(pos) > 0 \
         else None
     d = x - x.mean()
-    m2 = float(np.mean(d * d))
-    skew = float(np.mean(d ** 3)) / m2 ** 1.5 if m2 > 0 else float("nan")
+    m2 = float(d @ d) / d.size
+    skew = float((d * d) @ d) / d.size / m2 ** 1.5 if m2 > 0 else float("nan")
     return TorquePDF(edges, density, float(x.mean()), float(np.sqrt(m2)), skew, fit, int(x.size),
                      int(x.size - pos.size))
 

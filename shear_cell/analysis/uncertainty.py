@@ -371,21 +371,35 @@ def block_lag_products(d: np.ndarray, start: int, end: int, max_lag: int, *, mea
 
     One FFT cross-correlation of the block against the block and the next ``max_lag`` points.
     """
+    return _segment_lag_products(_centred_segment(d, start, end, max_lag, mean), end - start, max_lag)
+
+
+def _centred_segment(d: np.ndarray, start: int, end: int, max_lag: int, mean: float) -> np.ndarray:
+    """d[start : end + max_lag] - mean (cut at the end of d): a block and the points its lagged pairs reach."""
     seg = d[start: min(end + max_lag, d.size)]
-    if mean != 0.0:
-        seg = seg - mean
-    blk = seg[:end - start]
+    return seg - mean if mean != 0.0 else seg
+
+
+def _segment_lag_products(seg: np.ndarray, size: int, max_lag: int) -> np.ndarray:
+    """sum_i seg_i seg_{i+j} over i < ``size`` (the block: the head of ``seg``), j = 0..max_lag (fewer near the
+    segment's end)."""
+    blk = seg[:size]
     nfft = 1 << math.ceil(math.log2(seg.size + blk.size))
     cc = np.fft.irfft(np.conj(np.fft.rfft(blk, nfft)) * np.fft.rfft(seg, nfft), nfft)
     out: np.ndarray = cc[: min(max_lag + 1, seg.size)]
     return out
 
 
-def _pair_sums(c: np.ndarray, start: int, hi: np.ndarray, lags: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:
-    """(sum_i d_i, sum_i d_{i+j}) over i in [start, hi_j), for each lag j (``c``: prefix sums of the centred
-    series d, c[0] = 0; ``hi``: the end of the block's pairs at each lag, min(end, n - j))."""
-    top = np.maximum(hi, start)
-    return c[top] - c[start], c[np.minimum(top + lags, n)] - c[np.minimum(start + lags, n)]
+def _pair_sums(seg: np.ndarray, start: int, hi: np.ndarray, lags: np.ndarray,
+               n: int) -> tuple[np.ndarray, np.ndarray, float]:
+    """(sum_i d_i, sum_i d_{i+j}) over i in [start, hi_j) for each lag j, and the block's own sum, from
+    ``seg`` = d[start : end + max lag] (:func:`_centred_segment`) of the centred series d of length ``n``;
+    ``hi``: the end of the block's pairs at each lag, min(end, n - j). Prefix sums of the segment only: no
+    array of the series' length."""
+    c = np.concatenate([[0.0], np.cumsum(seg)])        # c[k] = sum of d[start : start + k]
+    top = np.maximum(hi, start) - start
+    room = n - start
+    return c[top], c[np.minimum(top + lags, room)] - c[np.minimum(lags, room)], float(c[int(top[0])])
 
 
 def lag_sums(x: np.ndarray, plan: BlockPlan, max_lag: int, *, mean_terms: bool = True) -> LagSums:
@@ -396,27 +410,27 @@ def lag_sums(x: np.ndarray, plan: BlockPlan, max_lag: int, *, mean_terms: bool =
     if J < 1:
         raise ParameterError("lag_sums.max_lag", max_lag, f"an integer in [1, {n - 1}]")
     mean = float(x.mean())
-    d = x - mean
     edges = plan.bounds(n)
     K = edges.size - 1
     S = np.zeros((K, J + 1))
     nn = np.zeros((K, J + 1))
     A = np.zeros((K, J + 1)) if mean_terms else None
     B = np.zeros((K, J + 1)) if mean_terms else None
-    c = np.concatenate([[0.0], np.cumsum(d)])
+    tot = np.zeros(K)
     lags = np.arange(J + 1)
     for b in range(K):
         s, e = int(edges[b]), int(edges[b + 1])
         if e <= s:
             continue
-        cc = block_lag_products(d, s, e, J)
+        seg = _centred_segment(x, s, e, J, mean)
+        cc = _segment_lag_products(seg, e - s, J)
         S[b, :cc.size] = cc
         hi = np.minimum(e, n - lags)                     # i in [s, hi): i + j < n
-        cnt = np.maximum(hi - s, 0)
-        nn[b] = cnt
+        nn[b] = np.maximum(hi - s, 0)
         if A is not None and B is not None:
-            A[b], B[b] = _pair_sums(c, s, hi, lags, n)
-    tot = c[edges[1:]] - c[edges[:-1]]
+            A[b], B[b], tot[b] = _pair_sums(seg, s, hi, lags, n)
+        else:
+            tot[b] = float(np.sum(seg[:e - s]))
     cnt_b = np.diff(edges).astype(float)
     return LagSums(S, nn, A, B, tot, cnt_b, mean)
 
@@ -434,8 +448,10 @@ def replicate_autocovariances(x: np.ndarray, plan: BlockPlan, nlag: int, rows: i
     are added into the batch's sums straight away and recomputed for the
     next batch. The yielded array is a buffer reused by the next batch (copy
     what is kept): the working memory is a few (rows, nlag) buffers,
-    allocated once, whatever the record's length and number of blocks
-    (which grows with the record up to ``max_blocks``).
+    allocated once, and per-block temporaries (no array of the series'
+    length: the series is centred and summed block by block), whatever the
+    record's length and number of blocks (which grows with the record up to
+    ``max_blocks``).
     """
     x = np.asarray(x, dtype=float)
     n = x.size
@@ -450,9 +466,8 @@ def replicate_autocovariances(x: np.ndarray, plan: BlockPlan, nlag: int, rows: i
     shape = (min(rows, plan.replicates), J + 1)
     s_buf, n_buf, t_buf = np.empty(shape), np.empty(shape), np.empty(shape)
     if own_mean:
-        c = np.concatenate([[0.0], np.cumsum(x - mean)])       # prefix sums of the centred series
         m_buf = np.empty(shape)
-        total = c[edges[1:]] - c[edges[:-1]]
+        total = np.zeros(edges.size - 1)                   # each block's sum of the centred series
         count = np.diff(edges).astype(float)
     for lo in range(0, plan.replicates, rows):
         W = plan.weights[lo:lo + rows]
@@ -468,13 +483,14 @@ def replicate_autocovariances(x: np.ndarray, plan: BlockPlan, nlag: int, rows: i
             w = W[:, b, None]
             if end <= start or not w.any():
                 continue
-            cc = block_lag_products(x, start, end, J, mean=mean)   # centred block by block, no copy of x
+            seg = _centred_segment(x, start, end, J, mean)    # centred block by block, no copy of x
+            cc = _segment_lag_products(seg, end - start, J)
             m = cc.size
             s[:, :m] += np.multiply(w, cc, out=tmp[:, :m])
             hi = np.minimum(end, last)
             nj += np.multiply(w, np.maximum(hi - start, 0), out=tmp)
             if own_mean:              # sum_i d_i + sum_i d_{i+j} over the block's pairs (lag_sums' A + B)
-                a_j, b_j = _pair_sums(c, start, hi, lags, n)
+                a_j, b_j, total[b] = _pair_sums(seg, start, hi, lags, n)
                 ab += np.multiply(w, a_j + b_j, out=tmp)
         if own_mean:                  # about the replicate's mean m: S - m (A + B) + n m^2
             mr = (W @ total) / (W @ count)

@@ -130,15 +130,49 @@ def run_correlation(x: np.ndarray, step: float, plan: BlockPlan, opts: Correlati
                                  interval(point.amplitude, np.empty(0), plan), point, np.empty(0), np.empty(0))
     lags = point.lags
     reps = np.empty((plan.replicates, 2))
-    acfs = np.empty((plan.replicates, lags.size))
+    band = _RunningSpread(lags.size)   # the replicates' acf spread by lag, without a (replicates, lags) table
     # each replicate's autocovariance about its own mean, a batch of rows at a time: (rows, lags) buffers
     # whatever the number of blocks (no (blocks, lags) tables: they grew with the record up to max_blocks)
     rows = max(1, REPLICATE_BATCH_VALUES // max(lags.size, 1))
     for lo, cs in replicate_autocovariances(x, plan, lags.size, rows, own_mean=True):
-        for i, c in enumerate(cs, start=lo):
-            acf = c / c[0]
-            acfs[i] = acf
+        acfs = np.divide(cs, cs[:, :1], out=cs)   # each replicate's autocorrelation, in the batch's buffer
+        band.add(acfs)
+        for i, acf in enumerate(acfs, start=lo):
             reps[i] = _refit(acf, lags, opts)
     phi_c = interval(point.phi_c, reps[:, 0], plan, positive=True)
     amp = interval(point.amplitude, reps[:, 1], plan, positive=True)
-    return CorrelationResult(phi_c, amp, point, np.std(acfs, axis=0, ddof=1), reps[:, 0])
+    return CorrelationResult(phi_c, amp, point, band.std(ddof=1), reps[:, 0])
+
+
+class _RunningSpread:
+    """Mean and sum of squared deviations of rows added batch by batch (Chan et al.'s pairwise update).
+
+    The standard deviation over every added row, column by column, as
+    ``np.std(rows, axis=0, ddof=ddof)`` gives it (to rounding), holding two
+    rows' worth of values instead of all of them. NaN propagates as in np.std.
+    """
+
+    def __init__(self, size: int) -> None:
+        self.count = 0
+        self.mean = np.zeros(size)
+        self.m2 = np.zeros(size)
+
+    def add(self, rows: np.ndarray) -> None:
+        """Add the rows of a (k, size) batch."""
+        k = rows.shape[0]
+        if k == 0:
+            return
+        mean_b = rows.mean(axis=0)
+        m2_b = ((rows - mean_b) ** 2).sum(axis=0)
+        total = self.count + k
+        delta = mean_b - self.mean
+        self.mean += delta * (k / total)
+        self.m2 += m2_b + delta * delta * (self.count * k / total)
+        self.count = total
+
+    def std(self, ddof: int = 0) -> np.ndarray:
+        """Standard deviation of the added rows, column by column (NaN with <= ddof rows)."""
+        if self.count - ddof <= 0:
+            return np.full(self.mean.shape, np.nan)
+        out: np.ndarray = np.sqrt(self.m2 / (self.count - ddof))
+        return out

@@ -20,6 +20,7 @@ import numpy as np
 
 from shear_cell.analysis.autocorrelation import AutocorrelationFit, autocovariance
 from shear_cell.analysis.friction_fit import FrictionFit
+from shear_cell.analysis.heap import release_free_heap
 from shear_cell.analysis.option_fields import chain_post_init, is_int, is_pos, option, require
 from shear_cell.analysis.results import Code, Estimate
 from shear_cell.analysis.spectrum import SpectrumFit, fit_ou_spectrum, lag_window_spectrum
@@ -136,6 +137,7 @@ def spectrum_estimates(tau_s: np.ndarray, step: float, plan: BlockPlan, *, npers
     if plan.resolved:
         # replicates' autocovariances a batch of rows at a time: (rows, nlag) arrays, bounded whatever the length
         rows = max(1, REPLICATE_BATCH_VALUES // max(nlag, 1))
+        release_free_heap()   # the data's autocovariance and fit: their pages would stay resident under the batches
         for lo, batch in replicate_autocovariances(tau_s, plan, nlag, rows):
             cs = np.nan_to_num(batch, copy=False)
             for i, c in enumerate(cs, start=lo):

@@ -94,6 +94,28 @@ def _moments(S: np.ndarray, c: float) -> tuple[np.ndarray, ...]:
     return c + m1, np.sqrt(var), skew, np.asarray(shape, dtype=float)
 
 
+#: samples whose moment terms are formed at once (seven float64 columns of this length: bounded memory)
+SUM_CHUNK = 1 << 16
+
+
+def _sums(x: np.ndarray, phi: np.ndarray, c: float,
+          plan: BlockPlan | None) -> tuple[np.ndarray, np.ndarray | None]:
+    """Totals of the seven moment terms of ``x`` about ``c`` (count, d, d^2, d^3, [x > 0], x [x > 0],
+    log x [x > 0]) and, with ``plan``, their sums per block (7, K), ``SUM_CHUNK`` samples at a time."""
+    totals = np.zeros(7)
+    sums = np.zeros((7, plan.count)) if plan is not None else None
+    for lo in range(0, x.size, SUM_CHUNK):
+        xs = x[lo:lo + SUM_CHUNK]
+        pos = xs > 0
+        d = xs - c
+        cols = (np.ones(xs.size), d, d * d, d ** 3, pos.astype(float), np.where(pos, xs, 0.0),
+                np.where(pos, np.log(np.where(pos, xs, 1.0)), 0.0))
+        totals += [float(col.sum()) for col in cols]
+        if sums is not None and plan is not None:
+            sums += block_sums(plan, phi[lo:lo + SUM_CHUNK], *cols)
+    return totals, sums
+
+
 def moments_with_uncertainty(x: np.ndarray, phi: np.ndarray, plan: BlockPlan, *, min_points: int = 3,
                              max_nonpositive_fraction: float = 1e-3, bins: int = 60,
                              label: str = "torque") -> TorqueMoments:
@@ -116,10 +138,10 @@ def moments_with_uncertainty(x: np.ndarray, phi: np.ndarray, plan: BlockPlan, *,
     x = np.asarray(x, dtype=float)
     phi = np.asarray(phi, dtype=float)
     ok = np.isfinite(x) & np.isfinite(phi)
-    x, phi = x[ok], phi[ok]
+    if not ok.all():
+        x, phi = x[ok], phi[ok]
     n = int(x.size)
-    pos = x > 0
-    excluded = int(n - np.count_nonzero(pos))
+    excluded = int(n - np.count_nonzero(x > 0))
     if n < max(min_points, 3):
         e = Estimate.unresolved("few_events", f"{label}: {n} samples, need >= {max(min_points, 3)}")
         return TorqueMoments(e, e, e, e, n, excluded, None)
@@ -128,12 +150,9 @@ def moments_with_uncertainty(x: np.ndarray, phi: np.ndarray, plan: BlockPlan, *,
     except AnalysisError:
         pdf = None
     c = float(x.mean())
-    d = x - c
-    xp = np.where(pos, x, 1.0)
-    cols = (np.ones(n), d, d * d, d ** 3, pos.astype(float), np.where(pos, x, 0.0), np.where(pos, np.log(xp), 0.0))
-    totals = np.array([float(col.sum()) for col in cols])
+    totals, sums = _sums(x, phi, c, plan if plan.resolved else None)
     mean, std, skew, shape = (float(v) for v in _moments(totals, c))
-    reps = _moments(plan.weights @ block_sums(plan, phi, *cols).T, c) if plan.resolved else (np.empty(0),) * 4
+    reps = _moments(plan.weights @ sums.T, c) if sums is not None else (np.empty(0),) * 4
     est = [interval(v, r, plan, positive=p) for v, r, p in zip((mean, std, skew, shape), reps,
                                                                    (False, True, False, True), strict=True)]
     frac = excluded / n
