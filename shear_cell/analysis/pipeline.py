@@ -346,6 +346,7 @@ def _finalize(acc: Accumulator, opts: AnalysisOptions, scene: dict[str, Any], se
                             threshold=rec.velocity_threshold, window=opts.window, opts=opts,
                             landscape_law=landscape_law, bias_corrector=bias_corrector, duration=rec.duration,
                             bootstrap_analyse=_bootstrap_analysis(rec, opts))
+    release_free_heap()
     tau_d = fpoint.tau_d_fit(bins, float(fv.max()) if fv.size else 0.0, landscape_law)
     point_s = _point_phi_c(grid.tau - tau_d.tau_d(grid.v), grid.step, opts)[0] if tau_d is not None else None
     release_free_heap()
