@@ -10,8 +10,9 @@ samples per CPU second, and the peak resident memory. Memory is compared
 between the 1 h bag and the longest (both long enough for every
 block-bootstrap uncertainty to run, so that they do the same work; a record
 too short for them skips the bootstrap replicates and uses less): flat
-means within FLAT_TOLERANCE of the 1 h bag's resident memory over the
-imports; the growth is stated per rad of plate travel (what the analysis
+means that the peak resident memory over the imports, and every stage's
+own peak (``_StagePeaks``), grow by at most FLAT_TOLERANCE of the 1 h
+bag's peak; the growth is stated per rad of plate travel (what the analysis
 keeps grows with the plate angle: the angle-grid series, the likelihood
 grid, the base-block sums, the events) and per simulated second. The bias
 correction (one more simulation and analysis of a record of the same
@@ -40,7 +41,8 @@ from typing import Any
 import benchlib
 
 BENCH_PROTOCOL = 1
-#: memory is flat when the longest bag's resident memory over the imports is within this fraction of the 1 h bag's
+#: memory is flat when the longest bag's peak over the imports, and each stage's own peak, grow by at most this
+#: fraction of the 1 h bag's peak
 FLAT_TOLERANCE = 0.10
 
 
@@ -241,7 +243,18 @@ def _report(args: argparse.Namespace, scene: str, rows: list[dict[str, Any]], co
     d_rad, d_s = b["angle_rad"] - a["angle_rad"], b["duration_s"] - a["duration_s"]
     per_rad = growth * 1e3 / d_rad if d_rad > 0 else float("nan")
     per_ks = growth * 1e3 / d_s if d_s > 0 else float("nan")
-    flat = a is not b and rel <= FLAT_TOLERANCE and a["blocks_resolved"] and b["blocks_resolved"]
+    # flat: the process's peak, and every stage's own peak, grow by at most FLAT_TOLERANCE of the 1 h bag's
+    # peak (the process's peak alone hides a stage that grows faster but is still below it at these lengths)
+    sa, sb = a.get("stage_rss_over_imports_MB") or {}, b.get("stage_rss_over_imports_MB") or {}
+    stage_growth = {k: sb[k] - sa[k] for k in sa.keys() & sb.keys() if k != "between"}
+    worst = max(stage_growth.items(), key=lambda kv: kv[1]) if stage_growth else None
+    limit = FLAT_TOLERANCE * max(a["rss_over_imports_MB"], 1.0)
+    stages_flat = worst is None or worst[1] <= limit
+    flat = (a is not b and rel <= FLAT_TOLERANCE and stages_flat and a["blocks_resolved"]
+            and b["blocks_resolved"])
+    worst_text = (f"; the stage growing most, `{worst[0]}`, {worst[1]:+.0f} MB "
+                  f"({'within' if stages_flat else 'more than'} {limit:.0f} MB)" if worst else
+                  "; stage peaks not measured")
     met = (hour["cpu_s"] <= 30.0 and flat) if hour is not None and len(rows) >= 2 else None
     steps = "; ".join(f"{r0['duration_s']:g} -> {r1['duration_s']:g} s: "
                       f"{r1['rss_over_imports_MB'] - r0['rss_over_imports_MB']:+.0f} MB"
@@ -252,22 +265,20 @@ def _report(args: argparse.Namespace, scene: str, rows: list[dict[str, Any]], co
                 f"the {b['duration_s']:g} s bag ({b['rss_over_imports_MB']:.0f} MB): {growth:+.0f} MB "
                 f"({100 * rel:+.0f} %), "
                 f"{per_rad:.0f} kB per rad of plate travel, {per_ks:.2f} MB per 1000 simulated s: "
-                f"{'flat' if flat else 'NOT flat'} (flat: within {100 * FLAT_TOLERANCE:.0f} % of the "
-                f"{a['duration_s']:g} s bag; {both}). Step by step: {steps}. "
-                "Where the peak is and what grows (measured stage by stage on the 1 h and 8 h bags: "
-                "bench/README.md, \"Analysis speed and memory\"): the peak is in the landscape stage's spectrum "
-                "bootstrap, whose replicate batches (three buffers of 2^20 values) are the same at every length; "
-                "what is held there grows with the plate travel, not with the samples: the torque and velocity "
-                "on the 1 mrad grid (16 B per grid step), tau_s (8 B), the slip events and stationary points "
-                "(`shear_cell/analysis/stages/record.py` lists what the record stage keeps), and the spectrum's "
-                "segment grows with the record up to `welch_nperseg` grid steps, and with it the FFTs of its "
-                "replicate batches and fits. Of the growth at the peak, about a third is those arrays and two "
-                "thirds malloc heap pages (holes that earlier work left free and the batches' FFT temporaries "
-                "touch again; returning them between stages does not keep them out). The grid angles are "
-                "computed, not kept; the time and stretch on the grid are "
-                "freed after the velocity stage, the likelihood grid and the base-block sums after the friction "
-                "stage; the heap's free pages are returned to the system between stages "
-                "(`shear_cell/analysis/heap.py`).")
+                f"{'flat' if flat else 'NOT flat'} (flat: the process's peak and every stage's own peak grow by "
+                f"at most {100 * FLAT_TOLERANCE:.0f} % of the {a['duration_s']:g} s bag's peak{worst_text}; "
+                f"{both}). Step by step: {steps}. "
+                "Where the memory goes, stage by stage (second table): the peak is the landscape stage's "
+                "spectrum bootstrap, whose replicate batches (three buffers of 2^20 values) are the same at every "
+                "length. What grows, in every stage, is what the analysis holds whole, which grows with the plate "
+                "travel, not with the samples: the torque and velocity on the 1 mrad grid (16 B per grid step), "
+                "from the landscape stage on tau_s (8 B), the slip events and stationary points; up to the friction "
+                "stage also the likelihood grid (8 B per 0.2 mrad), the base-block sums and the time and stretch "
+                "on the grid (`shear_cell/analysis/stages/record.py` lists them); while the bag is read also the "
+                "bag reader's index of its chunks (rosbags keeps about 1 kB per MCAP chunk). The spectrum's segment "
+                "grows with the record up to `welch_nperseg` grid steps and its FFTs with it. The stages' "
+                "temporaries are at most a few copies of a grid series (test/test_analysis_memory.py), and the "
+                "heap's free pages are returned to the system after every stage (`shear_cell/analysis/heap.py`).")
     corr_text = (f" The bootstrap bias correction of the likelihood (one more simulation and analysis of a record "
                  f"of the same length) is timed on a {corr['duration_s']:g} s bag of "
                  f"`{corr['scene']}` ({corr['samples']} "
@@ -283,7 +294,8 @@ def _report(args: argparse.Namespace, scene: str, rows: list[dict[str, Any]], co
     measured = (f"{ref['cpu_s']:.1f} s CPU for {ref['duration_s']:g} s ({ref['samples_per_cpu_s']:.3g} samples/s); "
                 f"peak RSS over the imports {a['rss_over_imports_MB']:.0f} MB at {a['duration_s']:g} s, "
                 f"{b['rss_over_imports_MB']:.0f} MB at {b['duration_s']:g} s ({growth:+.0f} MB, {100 * rel:+.0f} %, "
-                f"{per_rad:.0f} kB/rad)")
+                f"{per_rad:.0f} kB/rad)" + (f"; stage `{worst[0]}` {worst[1]:+.0f} MB "
+                                            f"({worst[1] * 1e3 / d_rad:.0f} kB/rad)" if worst and d_rad > 0 else ""))
     targets = [benchlib.Target(11, 6, "analysis of a 1 h, 1 kHz bag", "<= 30 s of compute, memory flat in bag length",
                                measured, met, "bootstrap bias correction timed separately")]
     # a report written from an earlier run's JSON names the command that measured it
