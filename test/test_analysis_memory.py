@@ -290,8 +290,9 @@ def test_column_equals_the_joined_pieces_through_its_growth() -> None:
     assert f64.array().size == 0 and np.array_equal(views[-1], whole)
 
 
-def _fed(t: np.ndarray, th: np.ndarray, ph: np.ndarray, chunk: int) -> Accumulator:
-    acc = _accumulator(0.36, 0.01, 1000.0, 0.005, AnalysisOptions(velocity_threshold=0.005))
+def _fed(t: np.ndarray, th: np.ndarray, ph: np.ndarray, chunk: int, min_events: int = 10**9) -> Accumulator:
+    # min_events: the time and stretch on the grid are kept until that many slip events (by default: always)
+    acc = _accumulator(0.36, 0.01, 1000.0, 0.005, AnalysisOptions(velocity_threshold=0.005, min_events=min_events))
     for i in range(0, t.size, chunk):
         acc.push(t[i:i + chunk], th[i:i + chunk], ph[i:i + chunk])
     acc.finish()
@@ -352,6 +353,26 @@ def test_what_is_kept_does_not_grow_the_malloc_heap(chunk: int) -> None:
     (t_short, k_short), (t_long, k_long) = sizes[40_000], sizes[400_000]
     assert k_long - k_short > 500_000                       # the kept arrays grew by most of an MB
     assert t_long - t_short < 0.1 * (k_long - k_short), sizes
+
+
+def test_stretch_series_dropped_once_the_mean_velocity_has_its_slip_events() -> None:
+    """With min_events slip events complete the mean velocity comes from the events alone: the accumulator
+    stops keeping the time and stretch on the grid there, and the mean velocity is the same as with them kept."""
+    from shear_cell.analysis.stages.velocity import mean_velocity
+
+    t, th, ph = _encoder(4, 60_000)
+    kept, dropped = _fed(t, th, ph, 7_001), _fed(t, th, ph, 7_001, min_events=5)
+    events = dropped.slip_events()
+    assert len(events) >= 5
+    assert kept.stretch_series().t.size == len(kept.series()) > 1000
+    assert dropped.stretch_series().t.size == dropped.stretch_series().stretch.size == 0
+    assert dropped.g_t.n == 0 and dropped.g_s.n == 0
+    a = mean_velocity(kept.series(), kept.stretch_series(), events, kappa=0.36, confidence=0.95, min_events=5)
+    b = mean_velocity(dropped.series(), dropped.stretch_series(), events, kappa=0.36, confidence=0.95, min_events=5)
+    assert a.resolved and (a.value, a.err, a.ci) == (b.value, b.err, b.ci)
+    # fewer events than min_events: kept to the end, for the fallback window
+    few = _fed(t, th, ph, 7_001, min_events=len(events) + 1)
+    assert np.array_equal(few.stretch_series().stretch, kept.stretch_series().stretch)
 
 
 def test_mean_velocity_without_slips_from_the_stretch_series_and_the_computed_grid_angles() -> None:

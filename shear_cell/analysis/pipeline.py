@@ -297,7 +297,8 @@ class AnalysisResults:
 def _accumulator(kappa: float, inertia: float, rate: float, thr: float, opts: AnalysisOptions) -> Accumulator:
     edges = np.geomspace(max(thr, 1e-9), opts.friction_v_max, opts.friction_bins + 1)
     fstep = opts.friction_grid_step if opts.friction_method == "likelihood" else None
-    return Accumulator(kappa, inertia, rate, thr, opts, fstep, edges)
+    # the mean velocity reads the time and stretch on the grid only with fewer events than this (run_velocity)
+    return Accumulator(kappa, inertia, rate, thr, opts, fstep, edges, stretch_events=max(opts.min_events, 3))
 
 
 def _point_phi_c(x: np.ndarray, step: float, opts: AnalysisOptions) -> tuple[AutocorrelationFit | None, str]:

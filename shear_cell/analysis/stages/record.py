@@ -8,9 +8,9 @@ for what is kept, which grows with the plate travel, not with the samples:
 the series on the plate-angle grid (torque and velocity, 16 bytes per grid
 step, 16 MB per 1000 rad at 1 mrad; the grid angle itself is k * step and
 is not stored), the time and spring stretch there for the mean velocity
-(:class:`StretchSeries`, 16 more bytes per grid step, released once the
-velocity stage has used them), the
-likelihood grid (torque and velocity in float32: 8 bytes per
+(:class:`StretchSeries`, 16 more bytes per grid step, kept only until
+``min_events`` slip events are complete, after which the mean velocity
+does not read them), the likelihood grid (torque and velocity in float32: 8 bytes per
 ``friction_grid_step``, 40 MB per 1000 rad at 0.2 mrad), the event list
 and stationary points, and per-sample sums on short plate-angle "base
 blocks" (``BASE_BLOCK_STEPS`` grid steps; float32 cells of velocity bin x
@@ -323,10 +323,19 @@ class Accumulator:
         Angle step of the likelihood grid (rad); None: no likelihood grid kept.
     friction_edges : ndarray
         Velocity bin edges of the binned friction means (rad/s).
+    stretch_events : int or None
+        The time and stretch on the grid (:meth:`stretch_series`) are kept
+        only until this many slip events are complete: the mean velocity
+        reads them only with fewer events
+        (:func:`~shear_cell.analysis.stages.velocity.mean_velocity`), so on a
+        record with slips they are not held (16 bytes per grid step). None:
+        kept whatever the events.
     """
 
     def __init__(self, kappa: float, inertia: float, rate: float, threshold: float, opts: EstimatorOptions,
-                 friction_grid_step: float | None, friction_edges: np.ndarray) -> None:
+                 friction_grid_step: float | None, friction_edges: np.ndarray, *,
+                 stretch_events: int | None = None) -> None:
+        self._stretch_events = stretch_events
         self.kappa, self.inertia, self.rate, self.thr = float(kappa), float(inertia), float(rate), float(threshold)
         self.release = self.thr * opts.release_fraction
         self.est = StreamingTorqueEstimator(kappa, inertia, opts.window, opts.polyorder, rate)
@@ -403,8 +412,11 @@ class Accumulator:
             self.g_first = int(np.rint(g.phi[0] / self.grid_step))
         self.g_tau.extend(g.values[0])
         self.g_v.extend(g.values[1])
-        self.g_s.extend(g.values[2])
-        self.g_t.extend(g.t)
+        if self._stretch_events is None or next(iter(self.events.values())).n < self._stretch_events:
+            self.g_s.extend(g.values[2])
+            self.g_t.extend(g.t)
+        elif self.g_t.n:
+            self.release_stretch_series()      # enough slip events: the mean velocity will not read them
         if self.fgrid is not None:
             fg = self.fgrid.push(e.phi, e.t, e.tau, e.v)
             if fg.phi.size and not math.isfinite(self.f_phi0):
