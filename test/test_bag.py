@@ -713,3 +713,37 @@ def test_a_topic_of_another_type_is_a_clear_error(tmp_path: Path) -> None:
         assert chunk["torque_z"].tolist() == [0.1, 0.2]
         with pytest.raises(BagError, match="expected sensor_msgs/msg/JointState"):
             next(bag.iter_chunks(T.ENCODER, msgtype=M.JOINT_STATE))
+
+
+def test_chunk_index_in_arrays_is_the_list_rosbags_parsed(tmp_path: Path) -> None:
+    """BagReader holds each MCAP file's chunk index as a ChunkTable: every ChunkInfo rosbags parsed comes back
+    equal (fields and both per-channel dicts), its queries agree with the list's, and it takes a fraction of
+    the list's memory (rosbags: a named tuple and two dicts per chunk)."""
+    import sys
+
+    from shear_cell.recording.chunk_table import ChunkTable
+
+    path = tmp_path / "bag"
+    _recorder_like_bag(path, np.random.default_rng(12), "topic")
+    with Reader(path) as r:
+        storage = r.storage.storages[0]
+        parsed = list(storage.chunks)
+    assert len(parsed) > 5 and len({len(c.channel_count) for c in parsed}) >= 1
+    table = ChunkTable(parsed)
+    assert list(table) == parsed and len(table) == len(parsed) and table
+    assert table[3] == parsed[3] and table[-1] == parsed[-1] and table[1:4] == parsed[1:4]
+    assert table.column("chunk_start_offset").tolist() == [c.chunk_start_offset for c in parsed]
+    for cid in table.channels:
+        assert table.rows_with([cid]).tolist() == [i for i, c in enumerate(parsed) if c.channel_count.get(cid, 0)]
+    assert table.rows_with([9999]).size == 0
+
+    def deep(c: object) -> int:
+        return sys.getsizeof(c) + sum(sys.getsizeof(v) + (sum(sys.getsizeof(k) + sys.getsizeof(x)
+                                                              for k, x in v.items()) if isinstance(v, dict) else 0)
+                                      for v in c)    # type: ignore[attr-defined]
+
+    assert table.nbytes < 0.3 * sum(deep(c) for c in parsed)
+    with BagReader(path) as bag:
+        assert isinstance(bag._reader.storage.storages[0].chunks, ChunkTable)
+    table.clear()
+    assert len(table) == 0 and not table and list(table) == []

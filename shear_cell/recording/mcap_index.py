@@ -41,9 +41,10 @@ import numpy as np
 from numpy.lib.stride_tricks import as_strided, sliding_window_view
 from numpy.typing import NDArray
 
+from shear_cell.recording.chunk_table import ChunkTable, compact_chunk_index
 from shear_cell.recording.compression import decompress
 
-__all__ = ["Batch", "concat_batches", "topic_batches", "topic_messages"]
+__all__ = ["Batch", "compact_chunk_indices", "concat_batches", "topic_batches", "topic_messages"]
 
 _MESSAGE_OP = 0x05
 _INDEX_OP = 0x07
@@ -118,22 +119,39 @@ class _ChunkRef:
     """A chunk holding the topic: where it is and bounds of the topic's log times in it (ns)."""
 
     storage: Any  # rosbags McapReader
-    chunk: Any  # rosbags ChunkInfo
+    table: ChunkTable
+    row: int
+    offset: int  # the chunk's file offset
     cids: tuple[int, ...]
     first: int  # no message of the topic in the chunk is earlier (ns)
+
+    @property
+    def chunk(self) -> Any:
+        """The rosbags ChunkInfo (built from the table)."""
+        return self.table[self.row]
+
+
+def _candidates(reader: Any) -> list[Any]:
+    """The storages behind an open rosbags Reader (one per file of a bag directory)."""
+    storage = reader.storage
+    inner = getattr(storage, "storages", None)
+    return list(inner) if inner is not None else [storage]
+
+
+def compact_chunk_indices(reader: Any) -> int:
+    """Hold the chunk index of every MCAP file of an open rosbags Reader in arrays (:class:`ChunkTable`).
+
+    Returns the number of files whose index was replaced.
+    """
+    return sum(compact_chunk_index(s) for s in _candidates(reader) if type(s).__name__ == "McapReader")
 
 
 def _storages(reader: Any) -> list[Any] | None:
     """The rosbags McapReader objects behind an open rosbags Reader, or None."""
-    storage = reader.storage
-    inner = getattr(storage, "storages", None)
-    if inner is not None:  # a bag directory
-        meta = getattr(storage, "metadata", None)
-        if getattr(meta, "compression_mode", None):  # 'file' or 'message' compression
-            return None
-        candidates = list(inner)
-    else:
-        candidates = [storage]
+    meta = getattr(reader.storage, "metadata", None)
+    if getattr(reader.storage, "storages", None) is not None and getattr(meta, "compression_mode", None):
+        return None  # a bag directory with 'file' or 'message' compression
+    candidates = _candidates(reader)
     if not candidates or any(type(s).__name__ != "McapReader" for s in candidates):
         return None
     if not all(hasattr(s, a) for s in candidates for a in ("chunks", "channels", "bio")):
@@ -183,18 +201,25 @@ def _plan(storage: Any, topic: str) -> list[_ChunkRef] | None:
         return []
     if not storage.chunks:
         return None  # rosbags scans an unindexed file record by record
-    chunks = sorted((c for c in storage.chunks if any(c.channel_count.get(cid, 0) for cid in cids)),
-                    key=lambda c: c.chunk_start_offset)
-    if any(c.compression not in ("", "zstd", "lz4") for c in chunks):
+    table = storage.chunks if isinstance(storage.chunks, ChunkTable) else ChunkTable(storage.chunks)
+    rows = table.rows_with(cids)
+    offset, start, end = (table.column(f)[rows] for f in ("chunk_start_offset", "message_start_time",
+                                                           "message_end_time"))
+    order = np.argsort(offset, kind="stable")
+    rows, offset, start, end = rows[order], offset[order], start[order], end[order]
+    known = [table.compressions.index(c) for c in ("", "zstd", "lz4") if c in table.compressions]
+    if not np.isin(table.compression[rows], known).all():
         return None
-    if all(a.message_end_time <= b.message_start_time for a, b in itertools.pairwise(chunks)):
+    if bool(np.all(end[:-1] <= start[1:])):
         # chunks in time order (our writer's): their declared start times bound the topic's well enough
-        return [_ChunkRef(storage, c, cids, c.message_start_time) for c in chunks]
+        return [_ChunkRef(storage, table, r, o, cids, t) for r, o, t in zip(rows.tolist(), offset.tolist(),
+                                                                           start.tolist(), strict=True)]
     refs = []
-    for chunk in chunks:  # overlapping chunks: the topic's own earliest time in each, from its index
-        log = _index_entries(storage.bio, chunk, cids)[:, 0]
+    for r, o in zip(rows.tolist(), offset.tolist(), strict=True):
+        # overlapping chunks: the topic's own earliest time in each, from its index
+        log = _index_entries(storage.bio, table[r], cids)[:, 0]
         if log.size:
-            refs.append(_ChunkRef(storage, chunk, cids, int(log.min())))
+            refs.append(_ChunkRef(storage, table, r, o, cids, int(log.min())))
     return refs
 
 
@@ -286,7 +311,7 @@ class _Held:
 
 def _merge(refs: list[_ChunkRef]) -> Iterator[Batch]:
     """Batches of the topic in rosbags order, reading the chunks by their earliest time of the topic."""
-    todo = sorted(refs, key=lambda r: (r.first, r.chunk.chunk_start_offset))
+    todo = sorted(refs, key=lambda r: (r.first, r.offset))
     held: list[_Held] = []
     held_min = _NEVER
     for j, ref in enumerate(todo):
@@ -296,7 +321,7 @@ def _merge(refs: list[_ChunkRef]) -> Iterator[Batch]:
         if not held and in_order and (log.size == 0 or log[-1] < upcoming):
             yield from runs  # the usual case: nothing overlaps, nothing to sort
             continue
-        at = np.full(log.size, ref.chunk.chunk_start_offset, dtype=np.int64)
+        at = np.full(log.size, ref.offset, dtype=np.int64)
         held.append(_Held(log, at, offsets, concat_batches(runs)))
         held_min = min(held_min, int(log.min()) if log.size else _NEVER)
         if held_min >= upcoming:

@@ -299,6 +299,7 @@ class BagReader:
         try:
             self._reader = Reader(self.path)
             self._reader.open()
+            mcap_index.compact_chunk_indices(self._reader)   # ~1 kB per chunk as rosbags holds it: a fifth
         except (ReaderError, FileNotFoundError, OSError) as err:
             self._reader = None
             raise BagError(f"{self.path}: cannot read bag: {err}") from err
