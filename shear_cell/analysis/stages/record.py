@@ -10,8 +10,9 @@ step, 16 MB per 1000 rad at 1 mrad; the grid angle itself is k * step and
 is not stored), the time and spring stretch there for the mean velocity
 (:class:`StretchSeries`, 16 more bytes per grid step, kept only until
 ``min_events`` slip events are complete, after which the mean velocity
-does not read them), the likelihood grid (torque and velocity in float32: 8 bytes per
-``friction_grid_step``, 40 MB per 1000 rad at 0.2 mrad), the event list
+does not read them), the likelihood grid (torque and velocity in
+float32: 8 bytes per ``friction_grid_step``, 40 MB per 1000 rad at
+0.2 mrad), the event list
 and stationary points, and per-sample sums on short plate-angle "base
 blocks" (``BASE_BLOCK_STEPS`` grid steps; float32 cells of velocity bin x
 4 sums, about 19 MB per 1000 rad with 60 bins) that the bootstrap later
@@ -412,7 +413,7 @@ class Accumulator:
             self.g_first = int(np.rint(g.phi[0] / self.grid_step))
         self.g_tau.extend(g.values[0])
         self.g_v.extend(g.values[1])
-        if self._stretch_events is None or next(iter(self.events.values())).n < self._stretch_events:
+        if self._stretch_events is None or self.n_events < self._stretch_events:
             self.g_s.extend(g.values[2])
             self.g_t.extend(g.t)
         elif self.g_t.n:
@@ -470,6 +471,11 @@ class Accumulator:
         """Drop the time and stretch on the grid (once the velocity stage has used them)."""
         self.g_t.clear()
         self.g_s.clear()
+
+    @property
+    def n_events(self) -> int:
+        """Slip events completed so far."""
+        return next(iter(self.events.values())).n
 
     def slip_events(self) -> SlipEvents:
         """Every completed slip event."""
