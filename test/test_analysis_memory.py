@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import math
+import os
 import tracemalloc
 import types
 
@@ -463,3 +464,45 @@ def test_sum_variable_holds_at_most_three_series() -> None:
     finally:
         tracemalloc.stop()
     assert peak < 32 * x.size
+
+
+def test_likelihood_grid_spilled_and_read_back_thinned(monkeypatch) -> None:
+    """The likelihood grid goes to a temporary file as the record is read, not into resident memory; read back
+    every m-th point, the first n, it is the float32 grid's [::m][:n] (across read blocks), and its largest
+    velocity is the whole grid's."""
+    t, th, ph = _encoder(4, 60_000)
+    monkeypatch.setattr(record_stage, "_READ_POINTS", 7)        # many read blocks
+    acc = _accumulator(0.36, 0.01, 1000.0, 0.005, AnalysisOptions(velocity_threshold=0.005))
+    for i in range(0, t.size, 5_000):
+        acc.push(t[i:i + 5_000], th[i:i + 5_000], ph[i:i + 5_000])
+    acc.finish()
+    spill = acc.f_grid._file
+    spill.flush()
+    assert os.fstat(spill.fileno()).st_size == 8 * acc.friction_points     # in the file, 8 bytes a point
+    tau, v, phi0 = acc.friction_grid()
+    assert tau.dtype == v.dtype == np.float32 and tau.size == acc.friction_points > 2_000
+    assert acc.friction_v_max == float(v.max())
+    for m, n in ((1, None), (3, None), (8, 1000), (7, 10**9)):
+        a, b, p0 = acc.friction_grid(m, n)
+        assert p0 == phi0
+        assert np.array_equal(a, tau[::m][:n]) and np.array_equal(b, v[::m][:n]), (m, n)
+    acc.release_friction_grid()
+    assert acc.friction_grid()[0].size == 0 and acc.friction_points == 0
+
+
+def test_thinned_likelihood_data_gives_the_points_of_the_whole_grid() -> None:
+    """LikelihoodData read back every m-th point (stride m, first n) gives the fits the same arrays and angles
+    as the whole grid thinned by them, and refuses another stride or more points."""
+    from shear_cell.analysis.stages.friction import LikelihoodData, _thin
+
+    rng = np.random.default_rng(2)
+    tau, v = rng.random(10_000).astype(np.float32), rng.random(10_000).astype(np.float32)
+    whole = LikelihoodData(tau, v, 0.25, 2e-4)
+    thin = LikelihoodData(tau[::8][:900], v[::8][:900], 0.25, 2e-4, stride=8, max_points=900, v_max_all=float(v.max()))
+    for a, b in zip(_thin(whole, 8, 900), _thin(thin, 8, 900), strict=True):
+        assert np.array_equal(a, b)
+    assert thin.v_max == whole.v_max == float(v.max())
+    with pytest.raises(ValueError, match="every 8-th point"):
+        _thin(thin, 4, 900)
+    with pytest.raises(ValueError, match="the first 901"):
+        _thin(thin, 8, 901)

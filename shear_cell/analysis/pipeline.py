@@ -39,6 +39,7 @@ from shear_cell.analysis.stages.friction import (
     fit_likelihood_grid,
     friction_point,
     run_friction,
+    smoothing_multiple,
 )
 from shear_cell.analysis.stages.landscape import LandscapeResult, run_landscape
 from shear_cell.analysis.stages.record import Accumulator, AngleSeries, RecordInfo, slip_threshold
@@ -318,12 +319,15 @@ def _bootstrap_analysis(rec: RecordInfo, opts: AnalysisOptions) -> BootstrapAnal
         for t, theta_d, phi in chunks:
             b.push(np.asarray(t, dtype=float), np.asarray(theta_d, dtype=float), np.asarray(phi, dtype=float))
         b.finish()
-        bt, bv, bphi = b.friction_grid()
+        n = math.ceil(factor * opts.friction_max_points)
+        bt, bv, bphi = b.friction_grid(m, n)    # the points the fit reads: every m-th, the first n
+        data = LikelihoodData(bt, bv, bphi, opts.friction_grid_step, stride=m, max_points=n,
+                              v_max_all=b.friction_v_max)
+        b.release_friction_grid()
         if bt.size == 0:
             raise AnalysisError("bootstrap record: no grid points")
-        return fit_likelihood_grid(LikelihoodData(bt, bv, bphi, opts.friction_grid_step), inertia=rec.inertia,
-                                   threshold=rec.velocity_threshold, opts=opts, m=m,
-                                   max_points=math.ceil(factor * opts.friction_max_points), start=start)
+        return fit_likelihood_grid(data, inertia=rec.inertia, threshold=rec.velocity_threshold, opts=opts, m=m,
+                                   max_points=n, start=start)
 
     return analyse
 
@@ -341,14 +345,17 @@ def _finalize(acc: Accumulator, opts: AnalysisOptions, scene: dict[str, Any], se
     if point is None:
         notes.append(f"autocorrelation: {why} (plate moved {rec.angle_span:.3g} rad)")
     bins = acc.binned(opts.friction_min_count)
-    ftau, fv, fphi0 = acc.friction_grid()
-    lik_data = LikelihoodData(ftau, fv, fphi0, opts.friction_grid_step) if ftau.size else None
+    # the likelihood fits every m-th point of its grid, the first friction_max_points: only those are read back
+    fstride = smoothing_multiple(grid.v, opts.friction_grid_step, rate=rec.rate, window=opts.window)
+    ftau, fv, fphi0 = acc.friction_grid(fstride, opts.friction_max_points)
+    lik_data = LikelihoodData(ftau, fv, fphi0, opts.friction_grid_step, stride=fstride,
+                              max_points=opts.friction_max_points, v_max_all=acc.friction_v_max) if ftau.size else None
     fpoint = friction_point(bins, grid.v, lik_data, n_events=len(events), inertia=rec.inertia, rate=rec.rate,
                             threshold=rec.velocity_threshold, window=opts.window, opts=opts,
                             landscape_law=landscape_law, bias_corrector=bias_corrector, duration=rec.duration,
                             bootstrap_analyse=_bootstrap_analysis(rec, opts))
     release_free_heap()
-    tau_d = fpoint.tau_d_fit(bins, float(fv.max()) if fv.size else 0.0, landscape_law)
+    tau_d = fpoint.tau_d_fit(bins, lik_data.v_max if lik_data is not None else 0.0, landscape_law)
     point_s = _point_phi_c(grid.tau - tau_d.tau_d(grid.v), grid.step, opts)[0] if tau_d is not None else None
     release_free_heap()
     # 2. the blocks: several of the longest correlation angle measured

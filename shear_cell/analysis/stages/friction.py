@@ -119,12 +119,31 @@ class LikelihoodData:
     v: np.ndarray
     phi0: float
     step: float
+    #: the arrays hold every ``stride``-th point of the ``step`` grid, at most ``max_points`` of them (the record
+    #: stage reads its grid back thinned by the likelihood's stride); 1 and None: the whole grid
+    stride: int = 1
+    max_points: int | None = None
+    #: largest velocity of the whole grid (rad/s) when the arrays are thinned; None: the arrays' own
+    v_max_all: float | None = None
+
+    @property
+    def v_max(self) -> float:
+        """Largest velocity on the whole grid (rad/s; 0 when empty)."""
+        if self.v_max_all is not None:
+            return float(self.v_max_all)
+        return float(self.v.max()) if self.v.size else 0.0
 
 
 def _thin(data: LikelihoodData, m: int, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Every m-th point of the likelihood grid, the first n: (tau N m, v rad/s, angle rad)."""
-    ftau = data.tau[::m][:n]
-    return ftau, data.v[::m][:n], data.phi0 + np.arange(ftau.size) * m * data.step
+    if data.stride == 1:
+        ftau, fv = data.tau[::m][:n], data.v[::m][:n]
+    elif data.stride == m and (data.max_points is None or n <= data.max_points):
+        ftau, fv = data.tau[:n], data.v[:n]
+    else:
+        raise ValueError(f"likelihood grid read back every {data.stride}-th point (at most {data.max_points}): "
+                         f"cannot give every {m}-th, the first {n}")
+    return ftau, fv, data.phi0 + np.arange(ftau.size) * m * data.step
 
 
 def smoothing_multiple(grid_v: np.ndarray, step: float, *, rate: float, window: int) -> int:
@@ -480,7 +499,7 @@ def run_friction(point: FrictionPoint, bins: VelocityBins, base: BaseBlockSums, 
     notes = list(point.notes)
     binned, bn = _binned(point.binned_fit, point.binned_error, bins, base, plan, grid_tau, grid_v, opts)
     notes += bn
-    vmax = float(lik_data.v.max()) if lik_data is not None and lik_data.v.size else 0.0
+    vmax = lik_data.v_max if lik_data is not None else 0.0
     tau_d = point.tau_d_fit(bins, vmax, landscape_law)
     raw, lik = point.raw_fit, point.likelihood_fit
     if raw is None or lik is None or lik_data is None:

@@ -10,23 +10,27 @@ step, 16 MB per 1000 rad at 1 mrad; the grid angle itself is k * step and
 is not stored), the time and spring stretch there for the mean velocity
 (:class:`StretchSeries`, 16 more bytes per grid step, kept only until
 ``min_events`` slip events are complete, after which the mean velocity
-does not read them), the likelihood grid (torque and velocity in
-float32: 8 bytes per ``friction_grid_step``, 40 MB per 1000 rad at
-0.2 mrad), the event list
-and stationary points, and per-sample sums on short plate-angle "base
-blocks" (``BASE_BLOCK_STEPS`` grid steps; float32 cells of velocity bin x
-4 sums, about 19 MB per 1000 rad with 60 bins) that the bootstrap later
-merges into its blocks (the block length depends on the correlation angle,
-known only at the end). Everything kept grows in memory maps of its own
-(:class:`_Column`), not in per-chunk pieces on the malloc heap, where it
-pinned the pages that each chunk's work freed (the heap grew with the
-record by about as much as what was kept), and needs no join at the end.
+does not read them), the event list and stationary points, and per-sample
+sums on short plate-angle "base blocks" (``BASE_BLOCK_STEPS`` grid steps;
+float32 cells of velocity bin x 4 sums, about 19 MB per 1000 rad with 60
+bins) that the bootstrap later merges into its blocks (the block length
+depends on the correlation angle, known only at the end). Everything kept
+grows in memory maps of its own (:class:`_Column`), not in per-chunk
+pieces on the malloc heap, where it pinned the pages that each chunk's
+work freed (the heap grew with the record by about as much as what was
+kept), and needs no join at the end. The likelihood grid (torque and
+velocity in float32, 8 bytes per ``friction_grid_step``: 40 MB per 1000 rad
+at 0.2 mrad) is not kept in memory: it goes to a temporary file
+(:class:`_SpilledGrid`) and is read back thinned to the points the
+likelihood fits (every m-th, the first ``friction_max_points``).
 """
 from __future__ import annotations
 
 import dataclasses
+import io
 import math
 import mmap
+import tempfile
 from dataclasses import dataclass
 
 import numpy as np
@@ -250,6 +254,76 @@ class _Column:
         return self._view
 
 
+#: one point of the likelihood grid as the record stage spills it: torque (N m) and velocity (rad/s), float32
+_PAIR = np.dtype([("tau", "<f4"), ("v", "<f4")])
+#: points of the likelihood grid read back at once (times the stride)
+_READ_POINTS = 1 << 16
+
+
+class _SpilledGrid:
+    """The likelihood grid, appended to an unnamed temporary file instead of resident memory, read back thinned.
+
+    The likelihood fits every m-th point of it, the first ``friction_max_points``
+    (:func:`~shear_cell.analysis.stages.friction.fit_likelihood`), and m is
+    known only once the record is complete (from the grid velocities); the
+    rest of the analysis reads only its largest velocity, kept as the record
+    goes. Written with ``write`` (the kernel's page cache, not this
+    process's memory); where no temporary file can be made it stays in
+    memory. Values are the float32 casts a float32 array would hold.
+    """
+
+    def __init__(self) -> None:
+        self._file: io.BufferedRandom | io.BytesIO | None = None
+        self.n = 0
+        self.v_max = -math.inf
+
+    def extend(self, tau: np.ndarray, v: np.ndarray) -> None:
+        """Append points (torque N m, velocity rad/s)."""
+        if tau.size == 0:
+            return
+        if self._file is None:
+            try:
+                self._file = tempfile.TemporaryFile()  # noqa: SIM115 (held open with the grid; clear() closes it)
+            except OSError:
+                self._file = io.BytesIO()
+        rec = np.empty(tau.size, dtype=_PAIR)
+        rec["tau"], rec["v"] = tau, v
+        self._file.write(rec.tobytes())
+        self.n += rec.size
+        self.v_max = max(self.v_max, float(rec["v"].max()))
+
+    def read(self, stride: int = 1, max_points: int | None = None) -> tuple[np.ndarray, np.ndarray]:
+        """(torque, velocity) of every ``stride``-th point from the first, at most ``max_points`` (float32)."""
+        stride = max(1, int(stride))
+        count = -(-self.n // stride)
+        if max_points is not None:
+            count = min(count, max(0, int(max_points)))
+        tau, v = np.empty(count, dtype=np.float32), np.empty(count, dtype=np.float32)
+        if count == 0 or self._file is None:
+            return tau, v
+        self._file.flush()
+        self._file.seek(0)
+        got, block = 0, stride * _READ_POINTS       # blocks start at multiples of the stride
+        while got < count:
+            rec = np.frombuffer(self._file.read(block * _PAIR.itemsize), dtype=_PAIR)[::stride][:count - got]
+            if rec.size == 0:
+                raise OSError("the spilled likelihood grid ended early")
+            tau[got:got + rec.size], v[got:got + rec.size] = rec["tau"], rec["v"]
+            got += rec.size
+        self._file.seek(0, io.SEEK_END)
+        return tau, v
+
+    def clear(self) -> None:
+        """Drop the points (the file is closed and gone)."""
+        if self._file is not None:
+            self._file.close()
+        self._file, self.n, self.v_max = None, 0, -math.inf
+
+    def __del__(self) -> None:
+        if getattr(self, "_file", None) is not None:
+            self._file.close()   # type: ignore[union-attr]
+
+
 class _GrowingBlocks:
     """Per-base-block arrays of shape (blocks, cells, columns) that grow with the plate angle.
 
@@ -346,9 +420,9 @@ class Accumulator:
         self.grid_step = float(opts.grid_step)
         self.fgrid = StreamingAngleResampler(friction_grid_step, 2) if friction_grid_step is not None else None
         # float32: 8 bytes a point instead of 16 (the likelihood grid is the densest per-angle buffer); its
-        # rounding (6e-8 relative) is far below the estimator noise the likelihood fits, which computes in float64
-        self.f_tau = _Column(np.float32)
-        self.f_v = _Column(np.float32)
+        # rounding (6e-8 relative) is far below the estimator noise the likelihood fits, which computes in float64;
+        # spilled to a temporary file, read back thinned by the likelihood's stride
+        self.f_grid = _SpilledGrid()
         self.f_phi0 = math.nan
         self.vel = StreamingVelocityHistogram(threshold=self.thr)
         self.fric = BinnedMeans(friction_edges)
@@ -391,8 +465,7 @@ class Accumulator:
     def release_friction_grid(self) -> None:
         """Drop the likelihood grid (once the friction stage has used it: with the angle grid the largest
         per-angle buffer, 8 bytes per friction_grid_step)."""
-        self.f_tau.clear()
-        self.f_v.clear()
+        self.f_grid.clear()
 
     def _consume(self, e: TorqueEstimate) -> None:
         if len(e) == 0:
@@ -422,8 +495,7 @@ class Accumulator:
             fg = self.fgrid.push(e.phi, e.t, e.tau, e.v)
             if fg.phi.size and not math.isfinite(self.f_phi0):
                 self.f_phi0 = float(fg.phi[0])
-            self.f_tau.extend(fg.values[0])
-            self.f_v.extend(fg.values[1])
+            self.f_grid.extend(fg.values[0], fg.values[1])
         self._stationary(e, moving)
 
     def _base_sums(self, e: TorqueEstimate, moving: np.ndarray) -> None:
@@ -485,9 +557,21 @@ class Accumulator:
         """(plate angle rad, torque N m) at the stationary points of velocity while slipping."""
         return self.stat_phi.array(), self.stat_tau.array()
 
-    def friction_grid(self) -> tuple[np.ndarray, np.ndarray, float]:
-        """(torque N m, velocity rad/s, angle of the first point rad) on the likelihood grid (float32 arrays)."""
-        return self.f_tau.array(), self.f_v.array(), self.f_phi0
+    def friction_grid(self, stride: int = 1, max_points: int | None = None) -> tuple[np.ndarray, np.ndarray, float]:
+        """(torque N m, velocity rad/s, angle of the first point rad) on the likelihood grid (float32 arrays):
+        every ``stride``-th point from the first, at most ``max_points`` of them (read back from the spill)."""
+        tau, v = self.f_grid.read(stride, max_points)
+        return tau, v, self.f_phi0
+
+    @property
+    def friction_v_max(self) -> float:
+        """Largest velocity on the whole likelihood grid (rad/s; -inf when it is empty), as float32 holds it."""
+        return self.f_grid.v_max
+
+    @property
+    def friction_points(self) -> int:
+        """Points of the whole likelihood grid."""
+        return self.f_grid.n
 
     def binned(self, min_count: int) -> VelocityBins:
         """Velocity-binned mean torque of the slip samples (bins with >= ``min_count`` samples)."""
