@@ -273,9 +273,9 @@ def _report(args: argparse.Namespace, scene: str, rows: list[dict[str, Any]], co
                 "length. What grows, in every stage, is what the analysis holds whole, which grows with the plate "
                 "travel, not with the samples: the torque and velocity on the 1 mrad grid (16 B per grid step), "
                 "from the landscape stage on tau_s (8 B), the slip events and stationary points; up to the friction "
-                "stage also the likelihood grid (8 B per 0.2 mrad), the base-block sums and the time and stretch "
-                "on the grid (`shear_cell/analysis/stages/record.py` lists them); while the bag is read also the "
-                "bag reader's index of its chunks (rosbags keeps about 1 kB per MCAP chunk). The spectrum's segment "
+                "stage also the base-block sums (`shear_cell/analysis/stages/record.py` lists them: the likelihood "
+                "grid goes to a temporary file and is read back thinned to what the fit uses); while the bag is "
+                "read also the bag reader's index of its chunks (about 150 B per MCAP chunk). The spectrum's segment "
                 "grows with the record up to `welch_nperseg` grid steps and its FFTs with it. The stages' "
                 "temporaries are at most a few copies of a grid series (test/test_analysis_memory.py), and the "
                 "heap's free pages are returned to the system after every stage (`shear_cell/analysis/heap.py`).")
