@@ -506,3 +506,27 @@ def test_thinned_likelihood_data_gives_the_points_of_the_whole_grid() -> None:
         _thin(thin, 4, 900)
     with pytest.raises(ValueError, match="the first 901"):
         _thin(thin, 8, 901)
+
+
+def test_likelihood_grid_spill_without_room_is_a_clear_error(monkeypatch) -> None:
+    """A temporary file that cannot be made keeps the grid in memory (the same points); one that cannot be
+    written is an AnalysisError naming the directory and what to do, not a traceback from deep in the stage."""
+    import io
+    import tempfile
+
+    from shear_cell.errors import AnalysisError
+
+    grid = record_stage._SpilledGrid()
+    monkeypatch.setattr(tempfile, "TemporaryFile", lambda: (_ for _ in ()).throw(OSError(30, "Read-only file system")))
+    grid.extend(np.arange(5.0), np.arange(5.0) / 10)
+    assert isinstance(grid._file, io.BytesIO)
+    assert np.array_equal(grid.read(2)[0], np.array([0, 2, 4], dtype=np.float32))
+
+    class Full(io.BytesIO):
+        def write(self, data: object) -> int:
+            raise OSError(28, "No space left on device")
+
+    monkeypatch.setattr(tempfile, "TemporaryFile", Full)
+    full = record_stage._SpilledGrid()
+    with pytest.raises(AnalysisError, match="TMPDIR"):
+        full.extend(np.arange(5.0), np.arange(5.0))

@@ -38,7 +38,7 @@ import numpy as np
 from shear_cell.analysis.friction_fit import BinnedMeans, VelocityBins
 from shear_cell.analysis.option_fields import chain_post_init, is_int, is_pos, option, require
 from shear_cell.analysis.velocity import StreamingVelocityHistogram, VelocityPDF
-from shear_cell.errors import ParameterError
+from shear_cell.errors import AnalysisError, ParameterError
 from shear_cell.estimator import StreamingAngleResampler, StreamingTorqueEstimator, TorqueEstimate
 from shear_cell.statistics import SlipEvents, StreamingSlipDetector
 from shear_cell.statistics.threshold import velocity_noise_floor
@@ -288,7 +288,12 @@ class _SpilledGrid:
                 self._file = io.BytesIO()
         rec = np.empty(tau.size, dtype=_PAIR)
         rec["tau"], rec["v"] = tau, v
-        self._file.write(rec.tobytes())
+        try:
+            self._file.write(rec.tobytes())
+        except OSError as err:
+            raise AnalysisError(
+                f"likelihood grid: cannot write its temporary file in {tempfile.gettempdir()} ({err}); point TMPDIR "
+                f"at a directory with room for 8 bytes per friction_grid_step of plate travel") from err
         self.n += rec.size
         self.v_max = max(self.v_max, float(rec["v"].max()))
 
