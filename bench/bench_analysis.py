@@ -13,8 +13,8 @@ too short for them skips the bootstrap replicates and uses less): flat
 means that the peak resident memory over the imports, and every stage's
 own peak (``_StagePeaks``), grow by at most FLAT_TOLERANCE of the 1 h
 bag's peak; the growth is stated per rad of plate travel (what the analysis
-keeps grows with the plate angle: the angle-grid series, the likelihood
-grid, the base-block sums, the events) and per simulated second. The bias
+keeps grows with the plate angle: the angle-grid series, the base-block
+sums, the events) and per simulated second. The bias
 correction (one more simulation and analysis of a record of the same
 length) is timed separately, on a bag of the ``recovery`` scene (on ``paper`` its fit does
 not reach omega0 and the correction is refused before simulating: nothing

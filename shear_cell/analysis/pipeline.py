@@ -46,7 +46,7 @@ from shear_cell.analysis.stages.record import Accumulator, AngleSeries, RecordIn
 from shear_cell.analysis.stages.recorded import TorqueSummary, summarize_torque_chunks
 from shear_cell.analysis.stages.sum_variable import SumVariableResult, run_sum_variable
 from shear_cell.analysis.stages.torque import TorqueResult, run_torque
-from shear_cell.analysis.stages.velocity import VelocityResult, run_velocity
+from shear_cell.analysis.stages.velocity import VelocityResult, mean_velocity_events, run_velocity
 from shear_cell.analysis.sum_variable import SumVariable
 from shear_cell.analysis.torque_pdf import TorquePDF
 from shear_cell.analysis.uncertainty import BlockPlan, plan_for
@@ -298,8 +298,8 @@ class AnalysisResults:
 def _accumulator(kappa: float, inertia: float, rate: float, thr: float, opts: AnalysisOptions) -> Accumulator:
     edges = np.geomspace(max(thr, 1e-9), opts.friction_v_max, opts.friction_bins + 1)
     fstep = opts.friction_grid_step if opts.friction_method == "likelihood" else None
-    # the mean velocity reads the time and stretch on the grid only with fewer events than this (run_velocity)
-    return Accumulator(kappa, inertia, rate, thr, opts, fstep, edges, stretch_events=max(opts.min_events, 3))
+    return Accumulator(kappa, inertia, rate, thr, opts, fstep, edges,
+                       stretch_events=mean_velocity_events(opts.min_events))
 
 
 def _point_phi_c(x: np.ndarray, step: float, opts: AnalysisOptions) -> tuple[AutocorrelationFit | None, str]:

@@ -33,7 +33,6 @@ __all__ = [
     "BlockPlan",
     "LagSums",
     "UncertaintyOptions",
-    "block_lag_products",
     "block_sums",
     "interval",
     "interval_from_err",
@@ -365,15 +364,6 @@ class LagSums:
         return out
 
 
-def block_lag_products(d: np.ndarray, start: int, end: int, max_lag: int, *, mean: float = 0.0) -> np.ndarray:
-    """sum_i c_i c_{i+j} over i in [start, end) with i + j < len(d), for j = 0..max_lag (fewer near the end),
-    where c = d - ``mean`` (centred slice by slice: no centred copy of the whole series).
-
-    One FFT cross-correlation of the block against the block and the next ``max_lag`` points.
-    """
-    return _segment_lag_products(_centred_segment(d, start, end, max_lag, mean), end - start, max_lag)
-
-
 def _centred_segment(d: np.ndarray, start: int, end: int, max_lag: int, mean: float) -> np.ndarray:
     """d[start : end + max_lag] - mean (cut at the end of d): a block and the points its lagged pairs reach."""
     seg = d[start: min(end + max_lag, d.size)]
@@ -402,6 +392,22 @@ def _pair_sums(seg: np.ndarray, start: int, hi: np.ndarray, lags: np.ndarray,
     return c[top], c[np.minimum(top + lags, room)] - c[np.minimum(lags, room)], float(c[int(top[0])])
 
 
+def _block_terms(x: np.ndarray, start: int, end: int, J: int, mean: float, lags: np.ndarray,
+                 pairs: bool) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None, float]:
+    """One block [start, end) of the series ``x`` centred on ``mean``, lags 0..J: its lagged products (one FFT),
+    the number of pairs at each lag, with ``pairs`` sum_i d_i and sum_i d_{i+j} over those pairs (else None),
+    and the block's sum of d."""
+    n = x.size
+    seg = _centred_segment(x, start, end, J, mean)
+    cc = _segment_lag_products(seg, end - start, J)
+    hi = np.minimum(end, n - lags)                     # i in [start, hi): i + j < n
+    count = np.maximum(hi - start, 0)
+    if not pairs:
+        return cc, count, None, None, float(np.sum(seg[:end - start]))
+    a, b, total = _pair_sums(seg, start, hi, lags, n)
+    return cc, count, a, b, total
+
+
 def lag_sums(x: np.ndarray, plan: BlockPlan, max_lag: int, *, mean_terms: bool = True) -> LagSums:
     """:class:`LagSums` of the grid series ``x`` cut by ``plan`` into its K blocks, lags 0..max_lag."""
     x = np.asarray(x, dtype=float)
@@ -422,15 +428,10 @@ def lag_sums(x: np.ndarray, plan: BlockPlan, max_lag: int, *, mean_terms: bool =
         s, e = int(edges[b]), int(edges[b + 1])
         if e <= s:
             continue
-        seg = _centred_segment(x, s, e, J, mean)
-        cc = _segment_lag_products(seg, e - s, J)
+        cc, nn[b], a_j, b_j, tot[b] = _block_terms(x, s, e, J, mean, lags, mean_terms)
         S[b, :cc.size] = cc
-        hi = np.minimum(e, n - lags)                     # i in [s, hi): i + j < n
-        nn[b] = np.maximum(hi - s, 0)
-        if A is not None and B is not None:
-            A[b], B[b], tot[b] = _pair_sums(seg, s, hi, lags, n)
-        else:
-            tot[b] = float(np.sum(seg[:e - s]))
+        if A is not None and B is not None and a_j is not None and b_j is not None:
+            A[b], B[b] = a_j, b_j
     cnt_b = np.diff(edges).astype(float)
     return LagSums(S, nn, A, B, tot, cnt_b, mean)
 
@@ -461,7 +462,6 @@ def replicate_autocovariances(x: np.ndarray, plan: BlockPlan, nlag: int, rows: i
     mean = float(x.mean())
     edges = plan.bounds(n)
     lags = np.arange(J + 1)
-    last = n - lags                        # i + j < n: i < n - j
     rows = max(1, int(rows))
     shape = (min(rows, plan.replicates), J + 1)
     s_buf, n_buf, t_buf = np.empty(shape), np.empty(shape), np.empty(shape)
@@ -483,14 +483,13 @@ def replicate_autocovariances(x: np.ndarray, plan: BlockPlan, nlag: int, rows: i
             w = W[:, b, None]
             if end <= start or not w.any():
                 continue
-            seg = _centred_segment(x, start, end, J, mean)    # centred block by block, no copy of x
-            cc = _segment_lag_products(seg, end - start, J)
+            # centred block by block, no copy of x
+            cc, cnt, a_j, b_j, block_total = _block_terms(x, start, end, J, mean, lags, own_mean)
             m = cc.size
             s[:, :m] += np.multiply(w, cc, out=tmp[:, :m])
-            hi = np.minimum(end, last)
-            nj += np.multiply(w, np.maximum(hi - start, 0), out=tmp)
-            if own_mean:              # sum_i d_i + sum_i d_{i+j} over the block's pairs (lag_sums' A + B)
-                a_j, b_j, total[b] = _pair_sums(seg, start, hi, lags, n)
+            nj += np.multiply(w, cnt, out=tmp)
+            if own_mean and a_j is not None and b_j is not None:   # lag_sums' A + B over the block's pairs
+                total[b] = block_total
                 ab += np.multiply(w, a_j + b_j, out=tmp)
         if own_mean:                  # about the replicate's mean m: S - m (A + B) + n m^2
             mr = (W @ total) / (W @ count)

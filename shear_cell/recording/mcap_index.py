@@ -121,7 +121,6 @@ class _ChunkRef:
     storage: Any  # rosbags McapReader
     table: ChunkTable
     row: int
-    offset: int  # the chunk's file offset
     cids: tuple[int, ...]
     first: int  # no message of the topic in the chunk is earlier (ns)
 
@@ -129,6 +128,11 @@ class _ChunkRef:
     def chunk(self) -> Any:
         """The rosbags ChunkInfo (built from the table)."""
         return self.table[self.row]
+
+    @property
+    def offset(self) -> int:
+        """The chunk's file offset."""
+        return int(self.table.column("chunk_start_offset")[self.row])
 
 
 def _candidates(reader: Any) -> list[Any]:
@@ -203,23 +207,19 @@ def _plan(storage: Any, topic: str) -> list[_ChunkRef] | None:
         return None  # rosbags scans an unindexed file record by record
     table = storage.chunks if isinstance(storage.chunks, ChunkTable) else ChunkTable(storage.chunks)
     rows = table.rows_with(cids)
-    offset, start, end = (table.column(f)[rows] for f in ("chunk_start_offset", "message_start_time",
-                                                           "message_end_time"))
-    order = np.argsort(offset, kind="stable")
-    rows, offset, start, end = rows[order], offset[order], start[order], end[order]
+    rows = rows[np.argsort(table.column("chunk_start_offset")[rows], kind="stable")]   # in file order
+    start, end = table.column("message_start_time")[rows], table.column("message_end_time")[rows]
     known = [table.compressions.index(c) for c in ("", "zstd", "lz4") if c in table.compressions]
     if not np.isin(table.compression[rows], known).all():
         return None
     if bool(np.all(end[:-1] <= start[1:])):
         # chunks in time order (our writer's): their declared start times bound the topic's well enough
-        return [_ChunkRef(storage, table, r, o, cids, t) for r, o, t in zip(rows.tolist(), offset.tolist(),
-                                                                           start.tolist(), strict=True)]
+        return [_ChunkRef(storage, table, r, cids, t) for r, t in zip(rows.tolist(), start.tolist(), strict=True)]
     refs = []
-    for r, o in zip(rows.tolist(), offset.tolist(), strict=True):
-        # overlapping chunks: the topic's own earliest time in each, from its index
+    for r in rows.tolist():  # overlapping chunks: the topic's own earliest time in each, from its index
         log = _index_entries(storage.bio, table[r], cids)[:, 0]
         if log.size:
-            refs.append(_ChunkRef(storage, table, r, o, cids, int(log.min())))
+            refs.append(_ChunkRef(storage, table, r, cids, int(log.min())))
     return refs
 
 

@@ -120,8 +120,9 @@ class LikelihoodData:
     phi0: float
     step: float
     #: the arrays hold every ``stride``-th point of the ``step`` grid, at most ``max_points`` of them (the record
-    #: stage reads its grid back thinned by the likelihood's stride); 1 and None: the whole grid
-    stride: int = 1
+    #: stage reads its grid back thinned by the likelihood's stride, :func:`smoothing_multiple`); None: the whole
+    #: grid
+    stride: int | None = None
     max_points: int | None = None
     #: largest velocity of the whole grid (rad/s) when the arrays are thinned; None: the arrays' own
     v_max_all: float | None = None
@@ -136,7 +137,7 @@ class LikelihoodData:
 
 def _thin(data: LikelihoodData, m: int, n: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Every m-th point of the likelihood grid, the first n: (tau N m, v rad/s, angle rad)."""
-    if data.stride == 1:
+    if data.stride is None:
         ftau, fv = data.tau[::m][:n], data.v[::m][:n]
     elif data.stride == m and (data.max_points is None or n <= data.max_points):
         ftau, fv = data.tau[:n], data.v[:n]
@@ -174,10 +175,12 @@ def fit_likelihood(data: LikelihoodData, grid_v: np.ndarray, *, inertia: float, 
 
     The grid must not be much finer than the estimator's smoothing length in
     angle: every m-th point is kept (a coarser first-crossing grid), m from
-    :func:`smoothing_multiple` unless given.
+    :func:`smoothing_multiple` unless given (the stride of a grid read back
+    thinned).
     """
     if m is None:
-        m = smoothing_multiple(grid_v, data.step, rate=rate, window=window)
+        m = data.stride if data.stride is not None else smoothing_multiple(grid_v, data.step, rate=rate,
+                                                                           window=window)
     g = fit_likelihood_grid(data, inertia=inertia, threshold=threshold, opts=opts, m=m,
                             max_points=max_points or opts.friction_max_points, start=start)
     return g.fit, m

@@ -37,7 +37,7 @@ from shear_cell.analysis.uncertainty import BlockPlan, interval
 from shear_cell.analysis.velocity import VelocityPDF
 from shear_cell.statistics import SlipEvents
 
-__all__ = ["VelocityResult", "mean_velocity", "run_velocity"]
+__all__ = ["VelocityResult", "mean_velocity", "mean_velocity_events", "run_velocity"]
 
 
 @dataclass(frozen=True)
@@ -63,11 +63,17 @@ class VelocityResult:
         return {**self.mean.flat("velocity.mean"), **self.moving_fraction.flat("velocity.moving_fraction")}
 
 
+def mean_velocity_events(min_events: int) -> int:
+    """Slip events from which :func:`mean_velocity` comes from the events alone; with fewer it reads the time
+    and stretch on the grid (its fallback window), which the record stage keeps only until then."""
+    return max(min_events, 3)
+
+
 def mean_velocity(grid: AngleSeries, stretch_series: StretchSeries, events: SlipEvents, *, kappa: float,
                   confidence: float, min_events: int) -> Estimate:
     """Mean plate velocity (rad/s) between statistically alike stretches (module docstring)."""
     z = float(stats.norm.ppf(0.5 + confidence / 2))
-    if len(events) >= max(min_events, 3):
+    if len(events) >= mean_velocity_events(min_events):
         dt = float(events.t_start[-1] - events.t_start[1])
         if dt > 0:
             v = float(events.phi_start[-1] - events.phi_start[1]) / dt
